@@ -1,0 +1,81 @@
+cmake_minimum_required(VERSION 3.20)
+project(carpus VERSION 0.1.0 LANGUAGES CXX)
+
+# carpus: smooth manifold surfaces of wrist bones, their fit, kinematics and joint-space analysis.
+# One library per folder; the links below encode the layer rule (docs/architecture.md):
+#   surface <- fit, kinematics <- analysis <- apps
+
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+
+option(CARPUS_BUILD_TESTS "Build the GoogleTest suite" ON)
+option(CARPUS_BUILD_BENCH "Build the Google Benchmark programs" ON)
+option(CARPUS_BUILD_APPS "Build the carpus command-line tool" ON)
+option(CARPUS_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+
+include(GNUInstallDirs)
+include(CMakePackageConfigHelpers)
+
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+find_package(embree 3 REQUIRED)
+find_package(TBB REQUIRED)
+
+set(CARPUS_WARNINGS -Wall -Wextra -Wpedantic -Wshadow -Wconversion -Wno-sign-conversion)
+if(CARPUS_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
+# carpus_add_library(NAME <folder> ...): a library carpus::<folder> from <folder>/src/*.cpp with
+# public headers in <folder>/include/carpus/<folder>/.
+function(carpus_add_library name)
+  cmake_parse_arguments(ARG "" "" "PUBLIC_LINKS;PRIVATE_LINKS" ${ARGN})
+  file(GLOB sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${name}/src/*.cpp)
+  add_library(carpus_${name} ${sources})
+  add_library(carpus::${name} ALIAS carpus_${name})
+  set_target_properties(carpus_${name} PROPERTIES EXPORT_NAME ${name} OUTPUT_NAME carpus_${name})
+  target_include_directories(carpus_${name} PUBLIC
+    $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/${name}/include>
+    $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>
+    PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/${name}/src)
+  target_compile_options(carpus_${name} PRIVATE ${CARPUS_WARNINGS})
+  target_link_libraries(carpus_${name} PUBLIC ${ARG_PUBLIC_LINKS} PRIVATE ${ARG_PRIVATE_LINKS})
+  install(TARGETS carpus_${name} EXPORT carpusTargets
+    ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR} LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR})
+  install(DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/${name}/include/carpus DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+endfunction()
+
+carpus_add_library(surface PUBLIC_LINKS Eigen3::Eigen PRIVATE_LINKS embree TBB::tbb)
+foreach(extra fit kinematics analysis)
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${extra}/CMakeLists.txt)
+    add_subdirectory(${extra})
+  endif()
+endforeach()
+
+if(CARPUS_BUILD_APPS)
+  add_subdirectory(apps)
+endif()
+if(CARPUS_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()
+if(CARPUS_BUILD_BENCH)
+  find_package(benchmark QUIET)
+  if(benchmark_FOUND)
+    add_subdirectory(bench)
+  endif()
+endif()
+
+install(DIRECTORY data/generators DESTINATION ${CMAKE_INSTALL_DATADIR}/carpus)
+install(EXPORT carpusTargets NAMESPACE carpus:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/carpus)
+configure_package_config_file(cmake/carpusConfig.cmake.in ${CMAKE_CURRENT_BINARY_DIR}/carpusConfig.cmake
+  INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/carpus)
+write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/carpusConfigVersion.cmake COMPATIBILITY SameMajorVersion)
+install(FILES ${CMAKE_CURRENT_BINARY_DIR}/carpusConfig.cmake ${CMAKE_CURRENT_BINARY_DIR}/carpusConfigVersion.cmake
+  DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/carpus)
