@@ -1,0 +1,17 @@
+# One Google Benchmark program per file: bench/<name>_bench.cpp -> carpus_<name>_bench.
+file(GLOB bench_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_bench.cpp)
+get_filename_component(CARPUS_SHARED_DATA_DIR "${PROJECT_SOURCE_DIR}/../shared/data" ABSOLUTE)
+foreach(src ${bench_sources})
+  get_filename_component(name ${src} NAME_WE)
+  add_executable(carpus_${name} ${src})
+  set(links carpus::surface)
+  foreach(layer fit kinematics analysis)
+    if(TARGET carpus::${layer})
+      list(APPEND links carpus::${layer})
+    endif()
+  endforeach()
+  target_link_libraries(carpus_${name} PRIVATE ${links} benchmark::benchmark)
+  target_include_directories(carpus_${name} PRIVATE ${PROJECT_SOURCE_DIR}/surface/src)
+  target_compile_definitions(carpus_${name} PRIVATE CARPUS_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+    CARPUS_SHARED_DATA_DIR="${CARPUS_SHARED_DATA_DIR}")
+endforeach()

@@ -1,0 +1,1 @@
+# Included from the root CMakeLists (carpus_add_library works relative to the project root).

@@ -1,0 +1,27 @@
+# One GoogleTest executable per layer folder: tests/<layer>/*_test.cpp -> carpus_<layer>_tests.
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+get_filename_component(CARPUS_SHARED_DATA_DIR "${PROJECT_SOURCE_DIR}/../shared/data" ABSOLUTE)
+
+foreach(layer surface fit kinematics analysis apps)
+  file(GLOB test_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${layer}/*_test.cpp)
+  if(NOT test_sources OR NOT TARGET carpus::${layer} AND NOT layer STREQUAL "apps")
+    continue()
+  endif()
+  add_executable(carpus_${layer}_tests ${test_sources})
+  target_include_directories(carpus_${layer}_tests PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}
+    ${PROJECT_SOURCE_DIR}/${layer}/src)
+  target_compile_definitions(carpus_${layer}_tests PRIVATE
+    CARPUS_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+    CARPUS_SHARED_DATA_DIR="${CARPUS_SHARED_DATA_DIR}"
+    CARPUS_BINARY_DIR="${PROJECT_BINARY_DIR}")
+  if(layer STREQUAL "apps")
+    target_link_libraries(carpus_${layer}_tests PRIVATE GTest::gtest_main)
+    target_compile_definitions(carpus_${layer}_tests PRIVATE CARPUS_CLI="$<TARGET_FILE:carpus>")
+    add_dependencies(carpus_${layer}_tests carpus)
+  else()
+    target_link_libraries(carpus_${layer}_tests PRIVATE carpus::${layer} GTest::gtest_main)
+  endif()
+  gtest_discover_tests(carpus_${layer}_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+endforeach()
