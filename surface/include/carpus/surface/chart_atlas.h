@@ -1,0 +1,99 @@
+// ChartAtlas: one chart per vertex of the all-quad manifold polyhedron, its analytic chart maps and
+// transition maps, and the C^k blend functions whose normalised sum is the partition of unity.
+// No coordinates in R^3 here: the atlas is pure topology (design.md 2.2-2.3, docs/surface.md).
+//
+// Quad j around a vertex v of valence n (counter-clockwise) has the corner coordinate z_j, a complex
+// number with v at 0 and the quad's two edges at v along the positive real and imaginary axes. The
+// chart map is w = exp(i*theta_j) * z_j^e with e = 4/n, theta_j = 2*pi*j/n for interior vertices and
+// e = 2/m, theta_j = pi*j/m for a boundary vertex with m quads (the quads fill the upper half disk).
+// The chart's blend function is b(|w|): 1 for |w| <= r0, 0 for |w| >= r1, C^k (or C^inf) between.
+#pragma once
+
+#include <complex>
+#include <limits>
+#include <vector>
+
+#include "carpus/surface/polyhedron.h"
+#include "carpus/surface/surface_point.h"
+
+namespace carpus {
+
+using Complex = std::complex<double>;
+
+/// Continuity order for C^infinity blends.
+constexpr int kSmoothInfinity = std::numeric_limits<int>::max();
+
+/// The radial blend b(r) of one chart, with derivatives.
+class BlendFunction {
+ public:
+  /// k >= 1 (or kSmoothInfinity); 0 < r0 < r1 <= 1.
+  BlendFunction(int k, double r0, double r1);
+  int k() const { return k_; }
+  double r0() const { return r0_; }
+  double r1() const { return r1_; }
+  /// b(r), and b'(r), b''(r) when the pointers are non-null.
+  double evaluate(double r, double* d1 = nullptr, double* d2 = nullptr) const;
+
+ private:
+  int k_;
+  double r0_, r1_;
+  std::vector<double> smoothstep_;  ///< coefficients of h_k(x) = sum c_i x^i (finite k)
+};
+
+/// The chart map of one quad corner: w = rotation * z^exponent, z = alpha * (s + i t) + beta.
+struct CornerMap {
+  int vertex = -1;          ///< chart (manifold vertex) at this corner
+  int sector = -1;          ///< position j of the quad in the vertex's counter-clockwise fan
+  double exponent = 1;      ///< 4/n (interior) or 2/m (boundary)
+  Complex rotation{1, 0};   ///< exp(i theta_j)
+  Complex alpha{1, 0};      ///< dz / d(s + i t): 1, -i, -1 or i for corners 0..3
+  Complex beta{0, 0};       ///< z at (s, t) = (0, 0)
+  double supportRadiusZ = 1;  ///< |z| below which the blend is non-zero: r1^(1/exponent)
+
+  Complex cornerCoordinate(double s, double t) const { return alpha * Complex(s, t) + beta; }
+  /// w = phi(z) for z in the closed first quadrant.
+  Complex chartCoordinate(Complex z) const;
+};
+
+/// Fan of one chart: the quads around its vertex in counter-clockwise order.
+struct ChartInfo {
+  int valence = 0;        ///< number of incident quads
+  bool boundary = false;  ///< boundary chart: the domain is the upper half disk
+  std::vector<int> quads;    ///< quad of sector j
+  std::vector<int> corners;  ///< corner index (0..3) of the vertex in quad j
+};
+
+class ChartAtlas {
+ public:
+  /// Builds the atlas of an all-quad polyhedron. Throws InvalidInput if a face is not a quad.
+  ChartAtlas(const PolyhedronTopology& quads, const BlendFunction& blend);
+
+  // --- construction data
+  int nCharts() const { return static_cast<int>(charts_.size()); }
+  int nQuads() const { return static_cast<int>(corners_.size() / 4); }
+  const ChartInfo& chart(int v) const { return charts_[v]; }
+  const CornerMap& corner(int quad, int k) const { return corners_[4 * quad + k]; }
+  const BlendFunction& blend() const { return blend_; }
+
+  // --- maps
+  /// Chart coordinate of surface point p in the chart at corner k of p.quad.
+  Complex toChart(const SurfacePoint& p, int k) const;
+  /// Surface point of chart coordinate w of chart v (|w| < 1; boundary charts need Im w >= 0, a
+  /// point slightly below the real axis is clamped onto the boundary).
+  SurfacePoint fromChart(int v, Complex w) const;
+  /// Transition map: the coordinate in chart u of the point with coordinate w in chart v.
+  /// Returns false when the point is not in the domain of chart u.
+  bool transition(int v, Complex w, int u, Complex* wu) const;
+
+  // --- partition of unity
+  /// Normalised weights of the four corner charts of p.quad at p (zero where a chart's blend is 0).
+  /// They sum to 1 up to rounding.
+  void partitionOfUnity(const SurfacePoint& p, double weights[4]) const;
+
+ private:
+  std::vector<ChartInfo> charts_;
+  std::vector<CornerMap> corners_;
+  BlendFunction blend_;
+};
+
+}  // namespace carpus

@@ -1,0 +1,60 @@
+// Uniform tensor-product B-spline basis on [-1, 1]^2 (internal).
+// Degree p, m control points per direction, knot spacing h = 2 / (m - p), knots -1 + (i - p) h.
+#pragma once
+
+#include <algorithm>
+#include <cmath>
+
+namespace carpus::detail {
+
+constexpr int kMaxDegree = 9;
+
+struct BSplineBasis1D {
+  int degree = 3;
+  int nControl = 5;
+  double h = 1.0;
+
+  BSplineBasis1D() = default;
+  BSplineBasis1D(int p, int m) : degree(p), nControl(m), h(2.0 / (m - p)) {}
+
+  /// Values (and optionally first/second derivatives w.r.t. u) of the degree+1 basis functions
+  /// non-zero at u; returns the index of the first one. u is clamped to [-1, 1].
+  int evaluate(double u, double* N, double* dN = nullptr, double* ddN = nullptr) const {
+    const int p = degree;
+    const int nSpans = nControl - p;
+    double y = (std::clamp(u, -1.0, 1.0) + 1.0) / h;
+    int span = std::min(nSpans - 1, std::max(0, static_cast<int>(std::floor(y))));
+    const double x = y - span;
+    // table[d][a]: degree-d functions a = 0..d non-zero on the span, local coordinate x in [0, 1].
+    double table[kMaxDegree + 1][kMaxDegree + 1];
+    table[0][0] = 1.0;
+    for (int d = 1; d <= p; ++d) {
+      for (int a = 0; a <= d; ++a) {
+        const double left = a >= 1 ? table[d - 1][a - 1] : 0.0;
+        const double right = a <= d - 1 ? table[d - 1][a] : 0.0;
+        table[d][a] = ((x - a + d) * left + (a + 1 - x) * right) / d;
+      }
+    }
+    for (int a = 0; a <= p; ++a) N[a] = table[p][a];
+    if (dN) {
+      for (int a = 0; a <= p; ++a) {
+        const double left = (p >= 1 && a >= 1) ? table[p - 1][a - 1] : 0.0;
+        const double right = (p >= 1 && a <= p - 1) ? table[p - 1][a] : 0.0;
+        dN[a] = p >= 1 ? (left - right) / h : 0.0;
+      }
+    }
+    if (ddN) {
+      for (int a = 0; a <= p; ++a) {
+        if (p < 2) {
+          ddN[a] = 0;
+          continue;
+        }
+        auto at = [&](int i) { return (i >= 0 && i <= p - 2) ? table[p - 2][i] : 0.0; };
+        ddN[a] = (at(a - 2) - 2.0 * at(a - 1) + at(a)) / (h * h);
+      }
+    }
+    return span;
+  }
+};
+
+}  // namespace carpus::detail

@@ -1,0 +1,526 @@
+#include "carpus/surface/manifold_surface.h"
+
+#include <Eigen/Cholesky>
+#include <Eigen/Dense>
+#include <Eigen/Eigenvalues>
+#include <algorithm>
+#include <cmath>
+#include <tbb/parallel_for.h>
+
+#include "bspline.h"
+#include "carpus/surface/error.h"
+
+namespace carpus {
+namespace {
+
+using detail::BSplineBasis1D;
+using detail::kMaxDegree;
+
+// Holomorphic chart coordinate w of a corner as a function of the evaluation's base coordinate:
+// value, first and second complex derivatives.
+struct Holo {
+  Complex w, d1, d2;
+};
+
+// w, dw/dzeta, d2w/dzeta2 for zeta = s + i t.
+Holo cornerHolo(const CornerMap& c, double s, double t) {
+  const Complex z = c.cornerCoordinate(s, t);
+  Holo h;
+  if (c.exponent == 1.0) {
+    h.w = c.rotation * z;
+    h.d1 = c.rotation * c.alpha;
+    h.d2 = Complex(0, 0);
+    return h;
+  }
+  h.w = c.chartCoordinate(z);
+  if (std::abs(z) == 0.0) {  // chart centre: (s, t) is singular here; report zero derivatives
+    h.d1 = h.d2 = Complex(0, 0);
+    return h;
+  }
+  const double e = c.exponent;
+  h.d1 = e * h.w * c.alpha / z;
+  h.d2 = e * (e - 1.0) * h.w * c.alpha * c.alpha / (z * z);
+  return h;
+}
+
+// Real first and second derivatives of f(w) w.r.t. base coordinates (x, y), given the gradient and
+// Hessian of f in (u, v) = (Re w, Im w) and the holomorphic derivatives of w.
+template <typename T>
+struct Chain {
+  T x, y, xx, xy, yy;
+};
+
+template <typename T>
+Chain<T> chainRule(const Holo& h, const T& fu, const T& fv, const T& fuu, const T& fuv, const T& fvv) {
+  const double ax = h.d1.real(), ay = h.d1.imag();    // dw/dx
+  const double bx = -h.d1.imag(), by = h.d1.real();   // dw/dy = i dw/dx
+  const double cx = h.d2.real(), cy = h.d2.imag();    // d2w/dx2; d2w/dxdy = i d2w/dx2; d2w/dy2 = -d2w/dx2
+  Chain<T> r;
+  r.x = fu * ax + fv * ay;
+  r.y = fu * bx + fv * by;
+  r.xx = fuu * (ax * ax) + fuv * (2 * ax * ay) + fvv * (ay * ay) + fu * cx + fv * cy;
+  r.xy = fuu * (ax * bx) + fuv * (ax * by + ay * bx) + fvv * (ay * by) + fu * (-cy) + fv * cx;
+  r.yy = fuu * (bx * bx) + fuv * (2 * bx * by) + fvv * (by * by) - fu * cx - fv * cy;
+  return r;
+}
+
+}  // namespace
+
+// ---------------------------------------------------------------------------------------------
+// Topology
+
+namespace {
+
+SurfaceOptions resolveOptions(SurfaceOptions o) {
+  if (o.levels < 1 || o.levels > 6) CARPUS_THROW_INPUT("surface levels must be in [1, 6], got ", o.levels);
+  if (o.k < 1) CARPUS_THROW_INPUT("surface continuity k must be >= 1 (or infinity), got ", o.k);
+  const bool inf = o.k == kSmoothInfinity;
+  if (o.degree == 0) o.degree = inf ? 5 : o.k + 1;
+  if (!inf && o.degree < o.k + 1)
+    CARPUS_THROW_INPUT("patch degree must be >= k + 1 = ", o.k + 1, " for a C^", o.k, " surface, got ", o.degree);
+  if (o.degree < 1 || o.degree > kMaxDegree)
+    CARPUS_THROW_INPUT("patch degree must be in [1, ", kMaxDegree, "], got ", o.degree);
+  if (o.grid == 0) o.grid = inf ? o.degree + 1 : o.degree + 2;
+  if (inf && o.grid != o.degree + 1)
+    CARPUS_THROW_INPUT("a C^inf surface needs single polynomial patches: grid must be degree + 1 = ",
+                       o.degree + 1, ", got ", o.grid);
+  if (o.grid <= o.degree || o.grid > 16)
+    CARPUS_THROW_INPUT("patch grid must be in [degree + 1, 16] = [", o.degree + 1, ", 16], got ", o.grid);
+  if (o.limitDepth < 1 || o.limitDepth > 6)
+    CARPUS_THROW_INPUT("limit sampling depth must be in [1, 6], got ", o.limitDepth);
+  if (!(o.smoothing >= 0) || !std::isfinite(o.smoothing))
+    CARPUS_THROW_INPUT("patch smoothing must be finite and >= 0, got ", o.smoothing);
+  return o;
+}
+
+// Discrete thin-plate energy on an m x m grid: second differences in i, j and mixed.
+Eigen::MatrixXd thinPlate(int m) {
+  const int n = m * m;
+  std::vector<Eigen::VectorXd> rows;
+  auto idx = [m](int i, int j) { return i * m + j; };
+  for (int i = 0; i < m; ++i)
+    for (int j = 0; j < m; ++j) {
+      if (i + 2 < m) {
+        Eigen::VectorXd r = Eigen::VectorXd::Zero(n);
+        r[idx(i, j)] = 1; r[idx(i + 1, j)] = -2; r[idx(i + 2, j)] = 1;
+        rows.push_back(r);
+      }
+      if (j + 2 < m) {
+        Eigen::VectorXd r = Eigen::VectorXd::Zero(n);
+        r[idx(i, j)] = 1; r[idx(i, j + 1)] = -2; r[idx(i, j + 2)] = 1;
+        rows.push_back(r);
+      }
+      if (i + 1 < m && j + 1 < m) {
+        Eigen::VectorXd r = Eigen::VectorXd::Zero(n);
+        const double s = std::sqrt(2.0);
+        r[idx(i, j)] = s; r[idx(i + 1, j)] = -s; r[idx(i, j + 1)] = -s; r[idx(i + 1, j + 1)] = s;
+        rows.push_back(r);
+      }
+    }
+  Eigen::MatrixXd D(rows.size(), n);
+  for (std::size_t r = 0; r < rows.size(); ++r) D.row(r) = rows[r].transpose();
+  return D.transpose() * D;
+}
+
+}  // namespace
+
+std::shared_ptr<const SurfaceTopology> buildSurfaceTopology(const PolyhedronTopology& generator,
+                                                            const SurfaceOptions& options) {
+  const SurfaceOptions o = resolveOptions(options);
+  SubdivisionStep refined = catmullClark(generator, o.levels);
+  BlendFunction blend(o.k, o.blendInner, o.blendOuter);
+  ChartAtlas atlas(refined.topology, blend);
+  auto topo = std::make_shared<SurfaceTopology>(
+      SurfaceTopology{o, generator, refined.topology, std::move(refined.matrix), std::move(atlas), {}, {}});
+
+  const PolyhedronTopology& M = topo->manifold;
+  const LimitSamples samples = sampleLimitSurface(M, o.limitDepth);
+  std::vector<std::vector<int>> sitesInQuad(M.nFaces());
+  for (int r = 0; r < static_cast<int>(samples.sites.size()); ++r)
+    sitesInQuad[samples.sites[r].quad].push_back(r);
+
+  const int m = o.grid, nc = m * m;
+  const BSplineBasis1D basis(o.degree, m);
+  const Eigen::MatrixXd TP = thinPlate(m);
+  const int nCharts = topo->atlas.nCharts();
+  topo->patchOperator.resize(nCharts);
+  topo->patchColumns.resize(nCharts);
+  const double fitRadius = 1.0;
+
+  tbb::parallel_for(0, nCharts, [&](int v) {
+    const ChartInfo& info = topo->atlas.chart(v);
+    std::vector<std::pair<Complex, int>> rows;  // chart coordinate, sample row
+    for (int j = 0; j < info.valence; ++j) {
+      const int q = info.quads[j];
+      for (int r : sitesInQuad[q]) {
+        const Complex w = topo->atlas.toChart(samples.sites[r], info.corners[j]);
+        if (std::abs(w) < fitRadius) rows.emplace_back(w, r);
+      }
+    }
+    // Columns: manifold vertices the samples depend on.
+    std::vector<int> cols;
+    for (const auto& [w, r] : rows)
+      for (SparseMatrix::InnerIterator it(samples.weights, r); it; ++it) cols.push_back(static_cast<int>(it.col()));
+    std::sort(cols.begin(), cols.end());
+    cols.erase(std::unique(cols.begin(), cols.end()), cols.end());
+    const int ns = static_cast<int>(rows.size());
+    Eigen::MatrixXd A = Eigen::MatrixXd::Zero(ns, nc);
+    Eigen::MatrixXd L = Eigen::MatrixXd::Zero(ns, static_cast<Eigen::Index>(cols.size()));
+    double Nu[kMaxDegree + 1], Nv[kMaxDegree + 1];
+    for (int i = 0; i < ns; ++i) {
+      const Complex w = rows[i].first;
+      const int iu = basis.evaluate(w.real(), Nu);
+      const int iv = basis.evaluate(w.imag(), Nv);
+      for (int a = 0; a <= o.degree; ++a)
+        for (int b = 0; b <= o.degree; ++b) A(i, (iu + a) * m + iv + b) = Nu[a] * Nv[b];
+      for (SparseMatrix::InnerIterator it(samples.weights, rows[i].second); it; ++it) {
+        const auto c = std::lower_bound(cols.begin(), cols.end(), static_cast<int>(it.col())) - cols.begin();
+        L(i, c) = it.value();
+      }
+    }
+    const double lambda = std::max(o.smoothing, 1e-12) * std::max(1, ns) / nc;
+    Eigen::MatrixXd N = A.transpose() * A + lambda * TP;
+    topo->patchOperator[v] = N.ldlt().solve(A.transpose() * L);
+    topo->patchColumns[v] = std::move(cols);
+  });
+  return topo;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Surface
+
+ManifoldSurface ManifoldSurface::fromGenerator(const Polyhedron& generator, const SurfaceOptions& options) {
+  auto topo = buildSurfaceTopology(generator.topology, options);
+  Eigen::MatrixX3d Vm = topo->refinement * generator.positions;
+  ManifoldSurface s(topo, generator.positions, Vm, ControlPoints::Zero(topo->nControlPoints(), 3));
+  s.controlPoints_ = s.defaultControlPoints(Vm);
+  return s;
+}
+
+ManifoldSurface::ManifoldSurface(std::shared_ptr<const SurfaceTopology> topology,
+                                 Eigen::MatrixX3d generatorPositions, Eigen::MatrixX3d manifoldPositions,
+                                 ControlPoints controlPoints)
+    : topology_(std::move(topology)),
+      generatorPositions_(std::move(generatorPositions)),
+      manifoldPositions_(std::move(manifoldPositions)),
+      controlPoints_(std::move(controlPoints)) {
+  if (!topology_) CARPUS_THROW_INPUT("surface: no topology");
+  if (generatorPositions_.rows() != topology_->generator.nVertices())
+    CARPUS_THROW_INPUT("surface: ", generatorPositions_.rows(), " generator positions for ",
+                       topology_->generator.nVertices(), " generator vertices");
+  if (manifoldPositions_.rows() != topology_->manifold.nVertices())
+    CARPUS_THROW_INPUT("surface: ", manifoldPositions_.rows(), " manifold positions for ",
+                       topology_->manifold.nVertices(), " manifold vertices");
+  if (controlPoints_.rows() != topology_->nControlPoints())
+    CARPUS_THROW_INPUT("surface: ", controlPoints_.rows(), " control points, expected ",
+                       topology_->nControlPoints(), " (", nCharts(), " charts x ",
+                       topology_->nControlPerPatch(), ")");
+}
+
+void ManifoldSurface::setGeneratorPositions(const Eigen::MatrixX3d& V) {
+  if (V.rows() != topology_->generator.nVertices())
+    CARPUS_THROW_INPUT("surface: ", V.rows(), " generator positions for ", topology_->generator.nVertices(), " vertices");
+  generatorPositions_ = V;
+  setManifoldPositions(topology_->refinement * V);
+}
+
+void ManifoldSurface::setManifoldPositions(const Eigen::MatrixX3d& V) {
+  if (V.rows() != topology_->manifold.nVertices())
+    CARPUS_THROW_INPUT("surface: ", V.rows(), " manifold positions for ", topology_->manifold.nVertices(), " vertices");
+  manifoldPositions_ = V;
+  controlPoints_ = defaultControlPoints(V);
+}
+
+void ManifoldSurface::setControlPoints(const ControlPoints& G) {
+  if (G.rows() != topology_->nControlPoints())
+    CARPUS_THROW_INPUT("surface: ", G.rows(), " control points, expected ", topology_->nControlPoints());
+  if (!G.allFinite()) CARPUS_THROW_INPUT("surface: control points must be finite");
+  controlPoints_ = G;
+}
+
+ControlPoints ManifoldSurface::defaultControlPoints(const Eigen::MatrixX3d& V) const {
+  const int nc = topology_->nControlPerPatch();
+  ControlPoints G(topology_->nControlPoints(), 3);
+  for (int v = 0; v < nCharts(); ++v) {
+    const auto& cols = topology_->patchColumns[v];
+    Eigen::MatrixX3d local(cols.size(), 3);
+    for (std::size_t c = 0; c < cols.size(); ++c) local.row(c) = V.row(cols[c]);
+    G.middleRows(static_cast<Eigen::Index>(v) * nc, nc) = topology_->patchOperator[v] * local;
+  }
+  return G;
+}
+
+int ManifoldSurface::nearestCorner(const SurfacePoint& p) {
+  if (p.s < 0.5) return p.t < 0.5 ? 0 : 3;
+  return p.t < 0.5 ? 1 : 2;
+}
+
+Eigen::Vector3d ManifoldSurface::position(const SurfacePoint& p) const {
+  const ChartAtlas& atlas = topology_->atlas;
+  const int m = topology_->options.grid, deg = topology_->options.degree;
+  const BSplineBasis1D basis(deg, m);
+  double Nu[kMaxDegree + 1], Nv[kMaxDegree + 1];
+  Eigen::Vector3d num = Eigen::Vector3d::Zero();
+  double den = 0;
+  for (int k = 0; k < 4; ++k) {
+    const CornerMap& c = atlas.corner(p.quad, k);
+    const Complex z = c.cornerCoordinate(p.s, p.t);
+    if (std::norm(z) >= c.supportRadiusZ * c.supportRadiusZ) continue;
+    const Complex w = c.chartCoordinate(z);
+    const double b = atlas.blend().evaluate(std::abs(w));
+    if (b == 0.0) continue;
+    const int iu = basis.evaluate(w.real(), Nu);
+    const int iv = basis.evaluate(w.imag(), Nv);
+    const double* G = controlPoints_.data() + 3 * (static_cast<std::size_t>(c.vertex) * m * m);
+    double e0 = 0, e1 = 0, e2 = 0;
+    for (int a = 0; a <= deg; ++a) {
+      const double* row = G + 3 * ((iu + a) * m + iv);
+      double r0 = 0, r1 = 0, r2 = 0;
+      for (int bb = 0; bb <= deg; ++bb) {
+        r0 += Nv[bb] * row[3 * bb];
+        r1 += Nv[bb] * row[3 * bb + 1];
+        r2 += Nv[bb] * row[3 * bb + 2];
+      }
+      e0 += Nu[a] * r0;
+      e1 += Nu[a] * r1;
+      e2 += Nu[a] * r2;
+    }
+    num += b * Eigen::Vector3d(e0, e1, e2);
+    den += b;
+  }
+  return num / den;
+}
+
+namespace {
+
+struct PatchValue {
+  Eigen::Vector3d E, Eu, Ev, Euu, Euv, Evv;
+};
+
+}  // namespace
+
+static PatchValue evaluatePatch(const ControlPoints& CP, int chart, int deg, int m, Complex w, int order) {
+  const BSplineBasis1D basis(deg, m);
+  double Nu[kMaxDegree + 1], Nv[kMaxDegree + 1], dNu[kMaxDegree + 1], dNv[kMaxDegree + 1],
+      ddNu[kMaxDegree + 1], ddNv[kMaxDegree + 1];
+  const int iu = basis.evaluate(w.real(), Nu, order >= 1 ? dNu : nullptr, order >= 2 ? ddNu : nullptr);
+  const int iv = basis.evaluate(w.imag(), Nv, order >= 1 ? dNv : nullptr, order >= 2 ? ddNv : nullptr);
+  PatchValue P;
+  P.E.setZero(); P.Eu.setZero(); P.Ev.setZero(); P.Euu.setZero(); P.Euv.setZero(); P.Evv.setZero();
+  const int base = chart * m * m;
+  for (int a = 0; a <= deg; ++a)
+    for (int b = 0; b <= deg; ++b) {
+      const Eigen::Vector3d g = CP.row(base + (iu + a) * m + iv + b).transpose();
+      P.E += Nu[a] * Nv[b] * g;
+      if (order >= 1) {
+        P.Eu += dNu[a] * Nv[b] * g;
+        P.Ev += Nu[a] * dNv[b] * g;
+      }
+      if (order >= 2) {
+        P.Euu += ddNu[a] * Nv[b] * g;
+        P.Euv += dNu[a] * dNv[b] * g;
+        P.Evv += Nu[a] * ddNv[b] * g;
+      }
+    }
+  return P;
+}
+
+// Core evaluation with derivatives w.r.t. the quad's (s, t) (baseCorner < 0) or the chart
+// coordinates of corner baseCorner.
+static SurfaceJet evaluateCore(const SurfaceTopology& topo, const ControlPoints& CP, const SurfacePoint& p,
+                               int baseCorner, int order) {
+  const ChartAtlas& atlas = topo.atlas;
+  const int m = topo.options.grid, deg = topo.options.degree;
+  Holo baseH{};
+  if (baseCorner >= 0) baseH = cornerHolo(atlas.corner(p.quad, baseCorner), p.s, p.t);
+
+  Eigen::Vector3d N = Eigen::Vector3d::Zero(), Nx = N, Ny = N, Nxx = N, Nxy = N, Nyy = N;
+  double D = 0, Dx = 0, Dy = 0, Dxx = 0, Dxy = 0, Dyy = 0;
+  for (int k = 0; k < 4; ++k) {
+    const CornerMap& c = atlas.corner(p.quad, k);
+    const Complex z = c.cornerCoordinate(p.s, p.t);
+    if (std::norm(z) >= c.supportRadiusZ * c.supportRadiusZ) continue;
+    Holo h = cornerHolo(c, p.s, p.t);
+    const double r = std::abs(h.w);
+    double b1 = 0, b2 = 0;
+    const double b = atlas.blend().evaluate(r, order >= 1 ? &b1 : nullptr, order >= 2 ? &b2 : nullptr);
+    if (b == 0.0) continue;
+    // Derivatives of w w.r.t. the base coordinate.
+    if (baseCorner == k) {
+      h.d1 = Complex(1, 0);
+      h.d2 = Complex(0, 0);
+    } else if (baseCorner >= 0) {
+      const Complex A = baseH.d1, B = baseH.d2;
+      const Complex d1 = h.d1 / A;
+      const Complex d2 = h.d2 / (A * A) - h.d1 * B / (A * A * A);
+      h.d1 = d1;
+      h.d2 = d2;
+    }
+    const PatchValue P = evaluatePatch(CP, c.vertex, deg, m, h.w, order);
+    N += b * P.E;
+    D += b;
+    if (order == 0) continue;
+    // Blend b(|w|): gradient and Hessian in (u, v).
+    double bu = 0, bv = 0, buu = 0, buv = 0, bvv = 0;
+    if (r > 0 && (b1 != 0 || b2 != 0)) {
+      const double u = h.w.real(), v = h.w.imag();
+      bu = b1 * u / r;
+      bv = b1 * v / r;
+      const double r2 = r * r, r3 = r2 * r;
+      buu = b2 * u * u / r2 + b1 * v * v / r3;
+      buv = (b2 - b1 / r) * u * v / r2;
+      bvv = b2 * v * v / r2 + b1 * u * u / r3;
+    }
+    const Chain<double> cb = chainRule<double>(h, bu, bv, buu, buv, bvv);
+    const Chain<Eigen::Vector3d> ce = chainRule<Eigen::Vector3d>(h, P.Eu, P.Ev, P.Euu, P.Euv, P.Evv);
+    Nx += cb.x * P.E + b * ce.x;
+    Ny += cb.y * P.E + b * ce.y;
+    Dx += cb.x;
+    Dy += cb.y;
+    if (order >= 2) {
+      Nxx += cb.xx * P.E + 2 * cb.x * ce.x + b * ce.xx;
+      Nxy += cb.xy * P.E + cb.x * ce.y + cb.y * ce.x + b * ce.xy;
+      Nyy += cb.yy * P.E + 2 * cb.y * ce.y + b * ce.yy;
+      Dxx += cb.xx;
+      Dxy += cb.xy;
+      Dyy += cb.yy;
+    }
+  }
+  SurfaceJet J;
+  J.position = N / D;
+  if (order >= 1) {
+    J.du = (Nx - J.position * Dx) / D;
+    J.dv = (Ny - J.position * Dy) / D;
+  }
+  if (order >= 2) {
+    J.duu = (Nxx - 2 * J.du * Dx - J.position * Dxx) / D;
+    J.duv = (Nxy - J.du * Dy - J.dv * Dx - J.position * Dxy) / D;
+    J.dvv = (Nyy - 2 * J.dv * Dy - J.position * Dyy) / D;
+  }
+  return J;
+}
+
+SurfaceJet ManifoldSurface::evaluate(const SurfacePoint& p, int order) const {
+  return evaluateCore(*topology_, controlPoints_, p, -1, order);
+}
+
+SurfaceJet ManifoldSurface::evaluateInChart(const SurfacePoint& p, int corner, int order) const {
+  return evaluateCore(*topology_, controlPoints_, p, corner, order);
+}
+
+Eigen::Vector3d ManifoldSurface::normal(const SurfacePoint& p) const {
+  const SurfaceJet J = evaluateInChart(p, nearestCorner(p), 1);
+  const Eigen::Vector3d n = J.du.cross(J.dv);
+  const double len = n.norm();
+  return len > 0 ? Eigen::Vector3d(n / len) : Eigen::Vector3d::UnitZ();
+}
+
+SurfaceGeometry ManifoldSurface::geometry(const SurfacePoint& p) const {
+  const SurfaceJet J = evaluateInChart(p, nearestCorner(p), 2);
+  SurfaceGeometry g;
+  g.position = J.position;
+  Eigen::Vector3d n = J.du.cross(J.dv);
+  const double len = n.norm();
+  g.normal = len > 0 ? Eigen::Vector3d(n / len) : Eigen::Vector3d::UnitZ();
+  Eigen::Matrix2d I, II;
+  I << J.du.dot(J.du), J.du.dot(J.dv), J.du.dot(J.dv), J.dv.dot(J.dv);
+  II << J.duu.dot(g.normal), J.duv.dot(g.normal), J.duv.dot(g.normal), J.dvv.dot(g.normal);
+  // Principal curvatures: generalized eigenproblem II x = lambda I x; k = -lambda (outward normal).
+  Eigen::GeneralizedSelfAdjointEigenSolver<Eigen::Matrix2d> es(II, I);
+  if (es.info() != Eigen::Success || len == 0) {
+    g.k1 = g.k2 = 0;
+    g.d1 = J.du.normalized();
+    g.d2 = g.normal.cross(g.d1);
+    return g;
+  }
+  // Eigenvalues ascending: lambda0 <= lambda1, so k = -lambda0 is the larger curvature.
+  g.k1 = -es.eigenvalues()[0];
+  g.k2 = -es.eigenvalues()[1];
+  const Eigen::Vector2d x1 = es.eigenvectors().col(0), x2 = es.eigenvectors().col(1);
+  g.d1 = (x1[0] * J.du + x1[1] * J.dv).normalized();
+  g.d2 = (x2[0] * J.du + x2[1] * J.dv).normalized();
+  return g;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Linear weights
+
+namespace {
+
+void mergeWeights(SparseWeights& w) {
+  std::sort(w.begin(), w.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
+  std::size_t out = 0;
+  for (std::size_t i = 0; i < w.size(); ++i) {
+    if (out > 0 && w[out - 1].first == w[i].first)
+      w[out - 1].second += w[i].second;
+    else
+      w[out++] = w[i];
+  }
+  w.resize(out);
+}
+
+}  // namespace
+
+SparseWeights ManifoldSurface::controlPointWeights(const SurfacePoint& p) const {
+  const ChartAtlas& atlas = topology_->atlas;
+  const int m = topology_->options.grid, deg = topology_->options.degree;
+  const BSplineBasis1D basis(deg, m);
+  double Nu[kMaxDegree + 1], Nv[kMaxDegree + 1];
+  double bs[4];
+  int active[4];
+  Complex ws[4];
+  double den = 0;
+  for (int k = 0; k < 4; ++k) {
+    const CornerMap& c = atlas.corner(p.quad, k);
+    const Complex z = c.cornerCoordinate(p.s, p.t);
+    bs[k] = 0;
+    active[k] = 0;
+    if (std::norm(z) >= c.supportRadiusZ * c.supportRadiusZ) continue;
+    ws[k] = c.chartCoordinate(z);
+    bs[k] = atlas.blend().evaluate(std::abs(ws[k]));
+    active[k] = bs[k] > 0;
+    den += bs[k];
+  }
+  SparseWeights out;
+  for (int k = 0; k < 4; ++k) {
+    if (!active[k]) continue;
+    const int chart = atlas.corner(p.quad, k).vertex;
+    const double wk = bs[k] / den;
+    const int iu = basis.evaluate(ws[k].real(), Nu);
+    const int iv = basis.evaluate(ws[k].imag(), Nv);
+    for (int a = 0; a <= deg; ++a)
+      for (int b = 0; b <= deg; ++b)
+        out.emplace_back(chart * m * m + (iu + a) * m + iv + b, wk * Nu[a] * Nv[b]);
+  }
+  return out;
+}
+
+SparseWeights ManifoldSurface::manifoldVertexWeights(const SurfacePoint& p) const {
+  const SparseWeights cw = controlPointWeights(p);
+  const int nc = topology_->nControlPerPatch();
+  SparseWeights out;
+  for (const auto& [index, weight] : cw) {
+    const int chart = index / nc, row = index % nc;
+    const Eigen::MatrixXd& F = topology_->patchOperator[chart];
+    const auto& cols = topology_->patchColumns[chart];
+    for (std::size_t c = 0; c < cols.size(); ++c) {
+      const double f = F(row, static_cast<Eigen::Index>(c));
+      if (f != 0.0) out.emplace_back(cols[c], weight * f);
+    }
+  }
+  mergeWeights(out);
+  return out;
+}
+
+SparseWeights ManifoldSurface::generatorVertexWeights(const SurfacePoint& p) const {
+  const SparseWeights mw = manifoldVertexWeights(p);
+  const SparseMatrix& R = topology_->refinement;
+  SparseWeights out;
+  for (const auto& [index, weight] : mw)
+    for (SparseMatrix::InnerIterator it(R, index); it; ++it)
+      out.emplace_back(static_cast<int>(it.col()), weight * it.value());
+  mergeWeights(out);
+  return out;
+}
+
+}  // namespace carpus

@@ -1,0 +1,344 @@
+// Properties of the manifold surface: topology, refinement, partition of unity, derivatives,
+// continuity across quad edges (in chart coordinates), closeness to the Catmull-Clark limit,
+// and the linear weight rows the fit uses.
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+
+#include "carpus/surface/error.h"
+#include "carpus/surface/manifold_surface.h"
+#include "carpus/surface/subdivision.h"
+#include "surface/test_shapes.h"
+
+using namespace carpus;
+using namespace carpus::test;
+using ::testing::HasSubstr;
+
+namespace {
+
+struct Shape {
+  const char* name;
+  PolygonMesh mesh;
+  int genus;
+  int boundaryLoops;
+};
+
+std::vector<Shape> shapes() {
+  return {{"cube", cubeMesh(), 0, 0},
+          {"genus1", genus1Mesh(), 1, 0},
+          {"genus2", genus2Mesh(), 2, 0},
+          {"tube", tubeMesh(), 0, 1},
+          {"octahedron", octahedronMesh(), 0, 0}};
+}
+
+double bboxDiagonal(const Eigen::MatrixX3d& V) {
+  return (V.colwise().maxCoeff() - V.colwise().minCoeff()).norm();
+}
+
+std::string invalidInputMessage(const PolygonMesh& m) {
+  try {
+    Polyhedron::fromMesh(m, "generator.obj");
+  } catch (const InvalidInput& e) {
+    return e.what();
+  }
+  return "(no error)";
+}
+
+}  // namespace
+
+TEST(Polyhedron, TopologyOfTestShapes) {
+  for (const Shape& s : shapes()) {
+    const Polyhedron P = poly(s.mesh);
+    EXPECT_EQ(P.topology.genus(), s.genus) << s.name;
+    EXPECT_EQ(P.topology.nBoundaryLoops(), s.boundaryLoops) << s.name;
+    EXPECT_EQ(P.topology.nComponents(), 1) << s.name;
+  }
+}
+
+TEST(Polyhedron, ValidationErrorsNameTheElement) {
+  PolygonMesh m = cubeMesh();
+  m.faces[3] = {m.faces[3][0], m.faces[3][1], m.faces[3][1], m.faces[3][2]};
+  EXPECT_THAT(invalidInputMessage(m), HasSubstr("generator.obj: face 3 has a repeated vertex"));
+
+  m = cubeMesh();
+  m.faces[2] = {m.faces[2][0], m.faces[2][1]};
+  EXPECT_THAT(invalidInputMessage(m), HasSubstr("face 2 has 2 vertices; faces need at least 3"));
+
+  m = cubeMesh();
+  std::reverse(m.faces[4].begin(), m.faces[4].end());
+  EXPECT_THAT(invalidInputMessage(m), HasSubstr("inconsistent orientation"));
+
+  m = cubeMesh();
+  m.faces.push_back({m.faces[0][0], m.faces[0][1], static_cast<int>(m.vertices.rows())});
+  m.vertices.conservativeResize(m.vertices.rows() + 1, 3);
+  m.vertices.row(m.vertices.rows() - 1) << 5, 5, -7;
+  EXPECT_THAT(invalidInputMessage(m), HasSubstr("is non-manifold: shared by faces"));
+
+  m = cubeMesh();
+  m.vertices(5, 1) = std::nan("");
+  EXPECT_THAT(invalidInputMessage(m), HasSubstr("generator.obj: vertex 5 has a non-finite coordinate"));
+
+  m = cubeMesh();
+  m.vertices.conservativeResize(m.vertices.rows() + 1, 3);
+  m.vertices.row(8) << 1, 2, 3;
+  EXPECT_THAT(invalidInputMessage(m), HasSubstr("vertex 8 is used by no face (isolated)"));
+
+  m = cubeMesh();
+  m.faces[1][2] = 99;
+  EXPECT_THAT(invalidInputMessage(m), HasSubstr("face 1 has vertex index 99 but there are 8 vertices"));
+
+  m = cubeMesh();
+  m.vertices.row(m.faces[0][1]) = m.vertices.row(m.faces[0][0]);
+  EXPECT_THAT(invalidInputMessage(m), HasSubstr("is degenerate"));
+
+  // Two cubes sharing one vertex only: a non-manifold vertex.
+  PolygonMesh a = voxelSurface({{0, 0, 0}});
+  PolygonMesh b = voxelSurface({{1, 1, 1}});
+  int shared_a = -1, shared_b = -1;
+  for (int i = 0; i < a.vertices.rows(); ++i)
+    for (int j = 0; j < b.vertices.rows(); ++j)
+      if (a.vertices.row(i) == b.vertices.row(j)) shared_a = i, shared_b = j;
+  ASSERT_GE(shared_a, 0);
+  PolygonMesh two2;
+  two2.vertices.resize(a.vertices.rows() + b.vertices.rows() - 1, 3);
+  std::vector<int> map(b.vertices.rows());
+  int next = static_cast<int>(a.vertices.rows());
+  for (int i = 0; i < a.vertices.rows(); ++i) two2.vertices.row(i) = a.vertices.row(i);
+  for (int j = 0; j < b.vertices.rows(); ++j) {
+    if (j == shared_b) {
+      map[j] = shared_a;
+    } else {
+      map[j] = next;
+      two2.vertices.row(next++) = b.vertices.row(j);
+    }
+  }
+  two2.faces = a.faces;
+  for (auto f : b.faces) {
+    for (int& v : f) v = map[v];
+    two2.faces.push_back(f);
+  }
+  EXPECT_THAT(invalidInputMessage(two2),
+              HasSubstr("vertex " + std::to_string(shared_a) + " is non-manifold"));
+}
+
+TEST(Subdivision, RefinementIsAffineAndAllQuads) {
+  for (const Shape& s : shapes()) {
+    const Polyhedron P = poly(s.mesh);
+    for (int L = 1; L <= 2; ++L) {
+      const SubdivisionStep r = catmullClark(P.topology, L);
+      EXPECT_TRUE(r.topology.isAllQuads()) << s.name;
+      EXPECT_EQ(r.topology.genus(), s.genus) << s.name;
+      EXPECT_EQ(r.topology.nBoundaryLoops(), s.boundaryLoops) << s.name;
+      const Eigen::VectorXd rowSums = r.matrix * Eigen::VectorXd::Ones(P.topology.nVertices());
+      EXPECT_LT((rowSums.array() - 1.0).abs().maxCoeff(), 1e-14) << s.name;
+    }
+  }
+}
+
+TEST(Subdivision, LimitStencilsMatchDeepRefinement) {
+  // The limit position of a vertex equals the position of the same vertex after many more steps.
+  const Polyhedron P = poly(genus1Mesh());
+  const SubdivisionStep r1 = catmullClark(P.topology, 1);
+  const Eigen::MatrixX3d V1 = r1.matrix * P.positions;
+  const Eigen::MatrixX3d limit = limitStencils(r1.topology) * V1;
+  const SubdivisionStep deep = catmullClark(r1.topology, 5);
+  const Eigen::MatrixX3d Vd = deep.matrix * V1;
+  // Vertex points keep their index through refinement.
+  const double err = (Vd.topRows(V1.rows()) - limit).rowwise().norm().maxCoeff();
+  EXPECT_LT(err, 4e-3 * bboxDiagonal(V1)) << err;
+}
+
+TEST(ManifoldSurface, PartitionOfUnityAtRandomPoints) {
+  for (const Shape& s : shapes()) {
+    for (int k : {1, 2, 3, kSmoothInfinity}) {
+      SurfaceOptions o;
+      o.k = k;
+      const ManifoldSurface S = ManifoldSurface::fromGenerator(poly(s.mesh), o);
+      double worst = 0, minSum = 1e300;
+      for (const SurfacePoint& p : randomPoints(S.nQuads(), 2000, 7)) {
+        double w[4];
+        S.atlas().partitionOfUnity(p, w);
+        double sum = 0;
+        for (double x : w) {
+          EXPECT_GE(x, 0.0);
+          sum += x;
+        }
+        worst = std::max(worst, std::abs(sum - 1.0));
+        // Raw blend sum stays away from zero.
+        double raw = 0;
+        for (int c = 0; c < 4; ++c) {
+          const Complex wc = S.atlas().toChart(p, c);
+          raw += S.atlas().blend().evaluate(std::abs(wc));
+        }
+        minSum = std::min(minSum, raw);
+      }
+      EXPECT_LE(worst, 1e-13) << s.name << " k=" << k;
+      EXPECT_GT(minSum, 0.05) << s.name << " k=" << k;
+    }
+  }
+}
+
+TEST(ManifoldSurface, ChartMapsRoundTrip) {
+  const ManifoldSurface S = ManifoldSurface::fromGenerator(poly(genus2Mesh()));
+  for (const SurfacePoint& p : randomPoints(S.nQuads(), 2000, 3)) {
+    const int k = ManifoldSurface::nearestCorner(p);
+    const Complex w = S.atlas().toChart(p, k);
+    const SurfacePoint back = S.atlas().fromChart(S.atlas().corner(p.quad, k).vertex, w);
+    const Eigen::Vector3d a = S.position(p), b = S.position(back);
+    EXPECT_LT((a - b).norm(), 1e-10);
+  }
+}
+
+TEST(ManifoldSurface, AnalyticDerivativesMatchFiniteDifferences) {
+  for (const Shape& s : shapes()) {
+    const ManifoldSurface S = ManifoldSurface::fromGenerator(poly(s.mesh));
+    const double h = 1e-5;
+    for (SurfacePoint p : randomPoints(S.nQuads(), 200, 11)) {
+      p.s = 0.05 + 0.9 * p.s;
+      p.t = 0.05 + 0.9 * p.t;
+      const SurfaceJet J = S.evaluate(p, 2);
+      EXPECT_LT((J.position - S.position(p)).norm(), 1e-12);
+      auto at = [&](double ds, double dt) { return S.evaluate({p.quad, p.s + ds, p.t + dt}, 1); };
+      const SurfaceJet sp = at(h, 0), sm = at(-h, 0), tp = at(0, h), tm = at(0, -h);
+      const double scale = 1 + J.du.norm() + J.dv.norm();
+      EXPECT_LT((J.du - (sp.position - sm.position) / (2 * h)).norm(), 1e-6 * scale) << s.name;
+      EXPECT_LT((J.dv - (tp.position - tm.position) / (2 * h)).norm(), 1e-6 * scale) << s.name;
+      EXPECT_LT((J.duu - (sp.du - sm.du) / (2 * h)).norm(), 1e-4 * scale) << s.name;
+      EXPECT_LT((J.duv - (tp.du - tm.du) / (2 * h)).norm(), 1e-4 * scale) << s.name;
+      EXPECT_LT((J.dvv - (tp.dv - tm.dv) / (2 * h)).norm(), 1e-4 * scale) << s.name;
+      // Chart coordinates of every corner are a regular parameterisation inside the quad.
+      for (int c = 0; c < 4; ++c) {
+        const SurfaceJet C = S.evaluateInChart(p, c, 2);
+        EXPECT_LT((C.position - J.position).norm(), 1e-12);
+        const Complex w = S.atlas().toChart(p, c);
+        const int v = S.atlas().corner(p.quad, c).vertex;
+        auto atw = [&](double dx, double dy) {
+          return S.position(S.atlas().fromChart(v, w + Complex(dx, dy)));
+        };
+        if (std::abs(w) > 0.9) continue;  // finite differences would leave the chart
+        if (S.atlas().chart(v).boundary && w.imag() < 2 * h) continue;
+        const double hw = 1e-6;
+        const Eigen::Vector3d fx = (atw(hw, 0) - atw(-hw, 0)) / (2 * hw);
+        const Eigen::Vector3d fy = (atw(0, hw) - atw(0, -hw)) / (2 * hw);
+        const double sc = 1 + C.du.norm() + C.dv.norm();
+        EXPECT_LT((C.du - fx).norm(), 1e-5 * sc) << s.name << " corner " << c;
+        EXPECT_LT((C.dv - fy).norm(), 1e-5 * sc) << s.name << " corner " << c;
+      }
+    }
+  }
+}
+
+TEST(ManifoldSurface, ContinuityAcrossEveryQuadEdgeInChartCoordinates) {
+  // At points on each quad edge, position and derivatives up to order 2 computed from either adjacent
+  // quad, in the chart of an end vertex of the edge, agree.
+  for (const Shape& s : shapes()) {
+    const ManifoldSurface S = ManifoldSurface::fromGenerator(poly(s.mesh));
+    const PolyhedronTopology& M = S.topology().manifold;
+    double worst[3] = {0, 0, 0};
+    for (int h = 0; h < M.nHalfedges(); ++h) {
+      const int t = M.twin(h);
+      if (t < 0 || t < h) continue;
+      const int q1 = M.face(h), q2 = M.face(t);
+      const int k1 = h - M.faceHalfedge(q1);  // corner of origin(h) in q1
+      const int v = M.origin(h);
+      const int k2 = (t - M.faceHalfedge(q2) + 1) % 4;  // origin(h) = target(t) in q2
+      for (double f : {0.1, 0.3, 0.5, 0.7, 0.9}) {
+        // Point at fraction f from v along the edge, in each quad's (s, t).
+        auto along = [](int corner, double frac) {
+          // Corner k's real edge runs to corner k+1.
+          static const double P[4][2] = {{0, 0}, {1, 0}, {1, 1}, {0, 1}};
+          const int n = (corner + 1) % 4;
+          return SurfacePoint{-1, P[corner][0] + frac * (P[n][0] - P[corner][0]),
+                              P[corner][1] + frac * (P[n][1] - P[corner][1])};
+        };
+        SurfacePoint p1 = along(k1, f);
+        p1.quad = q1;
+        // In q2, v is corner k2 and the edge is v's imaginary edge, toward corner k2 - 1.
+        static const double P[4][2] = {{0, 0}, {1, 0}, {1, 1}, {0, 1}};
+        const int o = (k2 + 3) % 4;
+        SurfacePoint p2{q2, P[k2][0] + f * (P[o][0] - P[k2][0]), P[k2][1] + f * (P[o][1] - P[k2][1])};
+        ASSERT_EQ(S.atlas().corner(q2, k2).vertex, v);
+        ASSERT_LT(std::abs(S.atlas().toChart(p1, k1) - S.atlas().toChart(p2, k2)), 1e-12);
+        const SurfaceJet a = S.evaluateInChart(p1, k1, 2);
+        const SurfaceJet b = S.evaluateInChart(p2, k2, 2);
+        const double scale = 1 + a.du.norm() + a.dv.norm();
+        worst[0] = std::max(worst[0], (a.position - b.position).norm() / scale);
+        worst[1] = std::max(worst[1], ((a.du - b.du).norm() + (a.dv - b.dv).norm()) / scale);
+        worst[2] = std::max(worst[2],
+                            ((a.duu - b.duu).norm() + (a.duv - b.duv).norm() + (a.dvv - b.dvv).norm()) / scale);
+      }
+    }
+    std::printf("%s continuity jumps: %.3g %.3g %.3g\n", s.name, worst[0], worst[1], worst[2]);
+    EXPECT_LT(worst[0], 1e-12) << s.name;
+    EXPECT_LT(worst[1], 1e-9) << s.name;
+    EXPECT_LT(worst[2], 1e-8) << s.name;
+  }
+}
+
+TEST(ManifoldSurface, DefaultSurfaceIsCloseToCatmullClarkLimit) {
+  for (const Shape& s : shapes()) {
+    const ManifoldSurface S = ManifoldSurface::fromGenerator(poly(s.mesh));
+    const LimitSamples ref = sampleLimitSurface(S.topology().manifold, 4);
+    const Eigen::MatrixX3d limit = ref.weights * S.manifoldPositions();
+    double worst = 0;
+    for (std::size_t r = 0; r < ref.sites.size(); ++r)
+      worst = std::max(worst, (S.position(ref.sites[r]) - limit.row(static_cast<Eigen::Index>(r)).transpose()).norm());
+    const double diag = bboxDiagonal(S.manifoldPositions());
+    std::printf("%s: default surface vs limit max error %.4g of the diagonal\n", s.name, worst / diag);
+    EXPECT_LT(worst, 0.01 * diag) << s.name << ": " << worst / diag;
+    RecordProperty(std::string(s.name) + "_limit_error_rel", std::to_string(worst / diag));
+  }
+}
+
+TEST(ManifoldSurface, WeightRowsReproducePositions) {
+  for (const Shape& s : shapes()) {
+    const Polyhedron P = poly(s.mesh);
+    const ManifoldSurface S = ManifoldSurface::fromGenerator(P);
+    for (const SurfacePoint& p : randomPoints(S.nQuads(), 100, 5)) {
+      const Eigen::Vector3d x = S.position(p);
+      Eigen::Vector3d a = Eigen::Vector3d::Zero(), b = a, c = a;
+      double sa = 0, sb = 0, sc = 0;
+      for (auto [i, w] : S.controlPointWeights(p)) a += w * S.controlPoints().row(i).transpose(), sa += w;
+      for (auto [i, w] : S.manifoldVertexWeights(p)) b += w * S.manifoldPositions().row(i).transpose(), sb += w;
+      for (auto [i, w] : S.generatorVertexWeights(p)) c += w * P.positions.row(i).transpose(), sc += w;
+      EXPECT_LT((a - x).norm(), 1e-10);
+      EXPECT_LT((b - x).norm(), 1e-9);
+      EXPECT_LT((c - x).norm(), 1e-9);
+      EXPECT_NEAR(sa, 1.0, 1e-12);
+      EXPECT_NEAR(sb, 1.0, 1e-9);
+      EXPECT_NEAR(sc, 1.0, 1e-9);
+    }
+  }
+}
+
+TEST(ManifoldSurface, CurvatureOfNearSphere) {
+  // A cube refined twice is sphere-like; principal curvatures must be positive with outward normals.
+  SurfaceOptions o;
+  o.levels = 2;
+  const ManifoldSurface S = ManifoldSurface::fromGenerator(poly(cubeMesh()), o);
+  Eigen::Vector3d centre = S.manifoldPositions().colwise().mean();
+  for (const SurfacePoint& p : randomPoints(S.nQuads(), 200, 2)) {
+    const SurfaceGeometry g = S.geometry(p);
+    EXPECT_GT(g.normal.dot(g.position - centre), 0);
+    EXPECT_GT(g.k2, 0);
+    EXPECT_GE(g.k1, g.k2);
+    EXPECT_NEAR(g.d1.dot(g.normal), 0, 1e-9);
+  }
+}
+
+TEST(ManifoldSurface, RejectsBadOptions) {
+  SurfaceOptions o;
+  o.k = 3;
+  o.degree = 3;
+  try {
+    ManifoldSurface::fromGenerator(poly(cubeMesh()), o);
+    FAIL();
+  } catch (const InvalidInput& e) {
+    EXPECT_THAT(e.what(), HasSubstr("patch degree must be >= k + 1 = 4"));
+  }
+  o = SurfaceOptions{};
+  o.levels = 0;
+  EXPECT_THROW(ManifoldSurface::fromGenerator(poly(cubeMesh()), o), InvalidInput);
+}
