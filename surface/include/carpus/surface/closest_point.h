@@ -1,0 +1,98 @@
+// SurfaceQuery: exact closest points and ray hits on a manifold surface.
+// Embree (float) culls candidates on the surface's tessellation with a radius padded by the
+// tessellation error bound, so the true nearest region is never culled; every candidate region is
+// then refined in double by damped Newton on the smooth surface, in the chart of the nearest quad
+// corner, moving between charts as the iterate crosses quads (design.md 2.6, docs/closest_point.md).
+// Built once, then const: queries are thread-safe.
+#pragma once
+
+#include <Eigen/Core>
+#include <memory>
+#include <vector>
+
+#include "carpus/surface/error.h"
+#include "carpus/surface/manifold_surface.h"
+#include "carpus/surface/tessellation.h"
+
+namespace carpus {
+
+struct SurfaceQueryOptions {
+  int resolution = 4;            ///< tessellation cells per quad side for the Embree BVH
+  int maxIterations = 40;        ///< Newton iterations per candidate
+  double tolerance = 1e-12;      ///< convergence: |step| < tolerance * surface size, or tangent residual
+  double errorSafety = 1.5;      ///< factor on the sampled tessellation error for the padded radius
+};
+
+/// Result of one closest-point query. Never NaN.
+struct ClosestPoint {
+  SurfacePoint foot;                                     ///< (quad, s, t) of the foot point
+  Eigen::Vector3d position = Eigen::Vector3d::Zero();    ///< S(foot), mm
+  Eigen::Vector3d normal = Eigen::Vector3d::UnitZ();     ///< unit outward normal at the foot
+  double distance = 0;        ///< |x - S(foot)|, mm (0 for points on the surface)
+  double signedDistance = 0;  ///< distance, negative when x is on the inner side of the normal
+  int iterations = 0;         ///< Newton iterations of the winning candidate
+  int candidates = 0;         ///< distinct candidate regions refined
+  bool onBoundary = false;    ///< the foot lies on the surface's open boundary
+  Status status = Status::Success;  ///< Success, or NoConvergence after maxIterations
+};
+
+/// Result of a ray cast refined on the smooth surface.
+struct RayHit {
+  bool hit = false;
+  double t = 0;  ///< ray parameter: point = origin + t * direction (direction normalised), mm
+  SurfacePoint foot;
+  Eigen::Vector3d position = Eigen::Vector3d::Zero();
+  Eigen::Vector3d normal = Eigen::Vector3d::UnitZ();
+  Status status = Status::Success;
+};
+
+class SurfaceQuery {
+ public:
+  /// Tessellates `surface` and builds the Embree BVH. The surface is copied (shared topology).
+  explicit SurfaceQuery(const ManifoldSurface& surface, const SurfaceQueryOptions& options = {});
+  ~SurfaceQuery();
+  SurfaceQuery(SurfaceQuery&&) noexcept;
+  SurfaceQuery& operator=(SurfaceQuery&&) noexcept;
+  SurfaceQuery(const SurfaceQuery&) = delete;
+  SurfaceQuery& operator=(const SurfaceQuery&) = delete;
+
+  const ManifoldSurface& surface() const;
+  const Tessellation& tessellation() const;
+  /// Sampled bound on the distance between tessellation and smooth surface (mm), times errorSafety.
+  double tessellationError() const;
+
+  /// Globally closest point of the smooth surface to x. Throws InvalidInput for non-finite x.
+  ClosestPoint closestPoint(const Eigen::Vector3d& x) const;
+  /// Local refinement from a seed (e.g. the previous foot point): no BVH query. Finds the closest
+  /// point of the region around the seed; the global answer when the seed is near it.
+  ClosestPoint closestPointFrom(const Eigen::Vector3d& x, const SurfacePoint& seed) const;
+
+  /// Batch: the rows of X (n x 3), processed in spatially sorted order, in parallel over `threads`
+  /// (0 = all cores). Results are identical for any thread count. Throws InvalidInput naming the
+  /// first non-finite row.
+  std::vector<ClosestPoint> closestPoints(const Eigen::Ref<const Eigen::MatrixX3d>& X, int threads = 0) const;
+  /// Batch warm start: row i refined from seeds[i].
+  std::vector<ClosestPoint> closestPointsFrom(const Eigen::Ref<const Eigen::MatrixX3d>& X,
+                                              const std::vector<SurfacePoint>& seeds, int threads = 0) const;
+
+  /// First intersection of the ray origin + t d, t in [tMin, tMax], with the smooth surface
+  /// (Embree hit on the tessellation refined by Newton). d need not be unit.
+  RayHit intersect(const Eigen::Vector3d& origin, const Eigen::Vector3d& direction, double tMin = 0,
+                   double tMax = 1e30) const;
+
+  /// Raw Embree closest point on the float tessellation (the baseline a mesh-only tool gives):
+  /// distance in mm and triangle index. For benchmarks and checks.
+  double tessellationDistance(const Eigen::Vector3d& x, int* triangle = nullptr) const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+/// Closest point of triangle (a, b, c) to p, in double; returns the point, and barycentric
+/// coordinates (of a, b, c) in `bary` when non-null.
+Eigen::Vector3d closestPointOnTriangle(const Eigen::Vector3d& p, const Eigen::Vector3d& a,
+                                       const Eigen::Vector3d& b, const Eigen::Vector3d& c,
+                                       Eigen::Vector3d* bary = nullptr);
+
+}  // namespace carpus

@@ -1,0 +1,588 @@
+#include "carpus/surface/closest_point.h"
+
+#include <embree3/rtcore.h>
+#include <tbb/global_control.h>
+#include <tbb/parallel_for.h>
+#include <tbb/task_arena.h>
+
+#include <Eigen/Dense>
+#include <Eigen/Geometry>
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <limits>
+#include <mutex>
+#include <numeric>
+
+#include "embree_device.h"
+
+namespace carpus {
+
+// ---------------------------------------------------------------------------------------------
+// Closest point on a triangle (Voronoi regions of vertices, edges and face), double precision.
+
+Eigen::Vector3d closestPointOnTriangle(const Eigen::Vector3d& p, const Eigen::Vector3d& a,
+                                       const Eigen::Vector3d& b, const Eigen::Vector3d& c,
+                                       Eigen::Vector3d* bary) {
+  auto out = [&](double u, double v, double w) {
+    if (bary) *bary = Eigen::Vector3d(u, v, w);
+    return Eigen::Vector3d(u * a + v * b + w * c);
+  };
+  const Eigen::Vector3d ab = b - a, ac = c - a, ap = p - a;
+  const double d1 = ab.dot(ap), d2 = ac.dot(ap);
+  if (d1 <= 0 && d2 <= 0) return out(1, 0, 0);
+  const Eigen::Vector3d bp = p - b;
+  const double d3 = ab.dot(bp), d4 = ac.dot(bp);
+  if (d3 >= 0 && d4 <= d3) return out(0, 1, 0);
+  const double vc = d1 * d4 - d3 * d2;
+  if (vc <= 0 && d1 >= 0 && d3 <= 0) {
+    const double v = d1 / (d1 - d3);
+    return out(1 - v, v, 0);
+  }
+  const Eigen::Vector3d cp = p - c;
+  const double d5 = ab.dot(cp), d6 = ac.dot(cp);
+  if (d6 >= 0 && d5 <= d6) return out(0, 0, 1);
+  const double vb = d5 * d2 - d1 * d6;
+  if (vb <= 0 && d2 >= 0 && d6 <= 0) {
+    const double w = d2 / (d2 - d6);
+    return out(1 - w, 0, w);
+  }
+  const double va = d3 * d6 - d5 * d4;
+  if (va <= 0 && (d4 - d3) >= 0 && (d5 - d6) >= 0) {
+    const double w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
+    return out(0, 1 - w, w);
+  }
+  const double denom = 1.0 / (va + vb + vc);
+  const double v = vb * denom, w = vc * denom;
+  return out(1 - v - w, v, w);
+}
+
+// ---------------------------------------------------------------------------------------------
+
+namespace {
+
+struct Candidate {
+  unsigned triangle;
+  double distance;
+  Eigen::Vector3d bary;
+};
+
+struct PointQueryState {
+  Eigen::Vector3d x;  // centred query point (double)
+  double best = std::numeric_limits<double>::infinity();
+  double pad = 0;
+  int bestTriangle = -1;
+  const double* vertices = nullptr;  // centred tessellation vertices, xyz interleaved
+  const int* triangles = nullptr;
+  std::vector<Candidate>* candidates = nullptr;  // null: nearest triangle only
+};
+
+float inflateRadius(double r) {
+  if (!std::isfinite(r) || r > 1e30) return std::numeric_limits<float>::infinity();
+  // Round up so that no triangle within r is culled by float comparisons.
+  const double padded = r * (1.0 + 1e-5) + 1e-6;
+  float f = static_cast<float>(padded);
+  return std::nextafter(f, std::numeric_limits<float>::infinity());
+}
+
+bool pointQueryCallback(RTCPointQueryFunctionArguments* args) {
+  auto* q = static_cast<PointQueryState*>(args->userPtr);
+  const unsigned f = args->primID;
+  const int* t = q->triangles + 3 * static_cast<std::size_t>(f);
+  const Eigen::Map<const Eigen::Vector3d> a(q->vertices + 3 * t[0]), b(q->vertices + 3 * t[1]),
+      c(q->vertices + 3 * t[2]);
+  Eigen::Vector3d bary;
+  const Eigen::Vector3d y = closestPointOnTriangle(q->x, a, b, c, &bary);
+  const double d = (y - q->x).norm();
+  if (q->candidates && d <= q->best + q->pad) q->candidates->push_back({f, d, bary});
+  if (d < q->best) {
+    q->best = d;
+    q->bestTriangle = static_cast<int>(f);
+    const float r = inflateRadius(d + q->pad);
+    if (r < args->query->radius) {
+      args->query->radius = r;
+      return true;
+    }
+  }
+  return false;
+}
+
+struct Refined {
+  SurfacePoint p;
+  Eigen::Vector3d position;
+  double distance2 = std::numeric_limits<double>::infinity();
+  int iterations = 0;
+  bool converged = false;
+};
+
+}  // namespace
+
+struct SurfaceQuery::Impl {
+  ManifoldSurface surface;
+  SurfaceQueryOptions options;
+  Tessellation tess;
+  Eigen::Vector3d centre;
+  std::vector<double> vertices;  // centred, interleaved
+  std::vector<int> triangles;
+  std::vector<std::array<double, 6>> triangleCoords;  // (s, t) of the three corners in the triangle's quad
+  double scale = 1;          // bounding-box diagonal, mm
+  double tessError = 0;      // padded tessellation error, mm
+  double cellSize = 0;       // longest tessellation edge, mm
+  std::vector<char> boundaryEdgeOfQuad;  // 4 per quad: edge k (corner k -> k+1) is on the boundary
+  detail::EmbreeScene scene;
+
+  Impl(const ManifoldSurface& S, const SurfaceQueryOptions& o) : surface(S), options(o) {}
+
+  bool onBoundary(const SurfacePoint& p) const {
+    const char* e = &boundaryEdgeOfQuad[4 * static_cast<std::size_t>(p.quad)];
+    return (e[0] && p.t == 0) || (e[1] && p.s == 1) || (e[2] && p.t == 1) || (e[3] && p.s == 0);
+  }
+
+  SurfacePoint seedFromTriangle(unsigned f, const Eigen::Vector3d& bary) const {
+    const auto& c = triangleCoords[f];
+    return SurfacePoint{tess.triangleQuad[f],
+                        std::clamp(bary[0] * c[0] + bary[1] * c[2] + bary[2] * c[4], 0.0, 1.0),
+                        std::clamp(bary[0] * c[1] + bary[1] * c[3] + bary[2] * c[5], 0.0, 1.0)};
+  }
+
+  // Damped Newton for min |S(p) - x|^2 in the chart of p's nearest corner, switching charts.
+  Refined refine(const Eigen::Vector3d& x, SurfacePoint p) const {
+    const ChartAtlas& atlas = surface.atlas();
+    Refined out;
+    Eigen::Vector3d Sp = surface.position(p);
+    double f = (Sp - x).squaredNorm();
+    const double stepTol = options.tolerance * scale;
+    double trust = 0.5;  // chart units
+    for (int it = 1; it <= options.maxIterations; ++it) {
+      out.iterations = it;
+      const int kb = ManifoldSurface::nearestCorner(p);
+      const int v = atlas.corner(p.quad, kb).vertex;
+      const Complex w0 = atlas.toChart(p, kb);
+      const SurfaceJet J = surface.evaluateInChart(p, kb, 2);
+      const Eigen::Vector3d r = J.position - x;
+      const double rn = r.norm();
+      if (rn <= 1e-15 * scale) {  // on the surface
+        out.converged = true;
+        break;
+      }
+      const Eigen::Vector2d g(J.du.dot(r), J.dv.dot(r));
+      const double tangent = std::max(std::abs(g[0]) / (J.du.norm() * rn), std::abs(g[1]) / (J.dv.norm() * rn));
+      if (tangent < 1e-13) {
+        out.converged = true;
+        break;
+      }
+      Eigen::Matrix2d H;
+      H << J.du.dot(J.du) + J.duu.dot(r), J.du.dot(J.dv) + J.duv.dot(r), J.du.dot(J.dv) + J.duv.dot(r),
+          J.dv.dot(J.dv) + J.dvv.dot(r);
+      Eigen::Vector2d step;
+      const double det = H.determinant();
+      if (det > 0 && H(0, 0) > 0) {
+        step = -H.inverse() * g;
+      } else {  // Gauss-Newton
+        Eigen::Matrix2d JtJ;
+        JtJ << J.du.dot(J.du), J.du.dot(J.dv), J.du.dot(J.dv), J.dv.dot(J.dv);
+        step = -JtJ.ldlt().solve(g);
+      }
+      if (!step.allFinite()) break;
+      double len = step.norm();
+      if (len > trust) {
+        step *= trust / len;
+        len = trust;
+      }
+      // Backtracking on |S - x|^2.
+      bool accepted = false;
+      SurfacePoint pn;
+      Eigen::Vector3d Sn;
+      for (int bt = 0; bt < 30; ++bt) {
+        Complex wn = w0 + Complex(step[0], step[1]);
+        const double an = std::abs(wn);
+        if (an > 0.97) wn *= 0.97 / an;
+        pn = atlas.fromChart(v, wn);
+        Sn = surface.position(pn);
+        const double fn = (Sn - x).squaredNorm();
+        if (fn <= f * (1 + 1e-15) + 1e-300) {
+          accepted = true;
+          f = fn;
+          break;
+        }
+        step *= 0.5;
+      }
+      if (!accepted) {  // no descent possible along the step: at a (constrained) minimum
+        out.converged = true;
+        break;
+      }
+      const double moved = (Sn - Sp).norm();
+      p = pn;
+      Sp = Sn;
+      if (moved <= stepTol) {
+        out.converged = true;
+        break;
+      }
+      trust = std::min(0.5, std::max(trust, 2 * len));
+    }
+    out.p = p;
+    out.position = Sp;
+    out.distance2 = f;
+    return out;
+  }
+
+  ClosestPoint finish(const Eigen::Vector3d& x, const Refined& r, int candidates) const {
+    ClosestPoint cp;
+    cp.foot = r.p;
+    cp.position = r.position;
+    cp.normal = surface.normal(r.p);
+    cp.distance = std::sqrt(r.distance2);
+    const double side = (x - r.position).dot(cp.normal);
+    cp.signedDistance = side < 0 ? -cp.distance : cp.distance;
+    cp.iterations = r.iterations;
+    cp.candidates = candidates;
+    cp.onBoundary = onBoundary(r.p);
+    cp.status = r.converged ? Status::Success : Status::NoConvergence;
+    return cp;
+  }
+
+  // Global query; initialRadius bounds the distance to the tessellation from above (inf if unknown).
+  ClosestPoint query(const Eigen::Vector3d& x, double initialRadius, std::vector<Candidate>& cands) const {
+    PointQueryState st;
+    st.x = x - centre;
+    st.pad = 2.0 * tessError;
+    st.vertices = vertices.data();
+    st.triangles = triangles.data();
+    cands.clear();
+    st.candidates = &cands;
+    alignas(16) RTCPointQuery q;
+    q.x = static_cast<float>(st.x[0]);
+    q.y = static_cast<float>(st.x[1]);
+    q.z = static_cast<float>(st.x[2]);
+    q.time = 0;
+    q.radius = inflateRadius(initialRadius);
+    RTCPointQueryContext ctx;
+    rtcInitPointQueryContext(&ctx);
+    rtcPointQuery(scene.scene(), &q, &ctx, pointQueryCallback, &st);
+    if (cands.empty()) {  // radius too small (should not happen): unbounded retry
+      q.radius = std::numeric_limits<float>::infinity();
+      st.best = std::numeric_limits<double>::infinity();
+      rtcPointQuery(scene.scene(), &q, &ctx, pointQueryCallback, &st);
+    }
+    const double limit = st.best + st.pad;
+    cands.erase(std::remove_if(cands.begin(), cands.end(), [&](const Candidate& c) { return c.distance > limit; }),
+                cands.end());
+    std::sort(cands.begin(), cands.end(), [](const Candidate& a, const Candidate& b) {
+      return a.distance < b.distance || (a.distance == b.distance && a.triangle < b.triangle);
+    });
+    // Refine distinct regions: skip candidates whose tessellation foot is near an already refined
+    // candidate's foot or result.
+    Refined best;
+    std::vector<Eigen::Vector3d> done;
+    const double merge2 = 4.0 * cellSize * cellSize;
+    int refined = 0;
+    for (const Candidate& c : cands) {
+      const int* t = &triangles[3 * static_cast<std::size_t>(c.triangle)];
+      const Eigen::Vector3d y = c.bary[0] * Eigen::Map<const Eigen::Vector3d>(&vertices[3 * t[0]]) +
+                                c.bary[1] * Eigen::Map<const Eigen::Vector3d>(&vertices[3 * t[1]]) +
+                                c.bary[2] * Eigen::Map<const Eigen::Vector3d>(&vertices[3 * t[2]]) + centre;
+      bool near = false;
+      for (const auto& d : done)
+        if ((d - y).squaredNorm() < merge2) {
+          near = true;
+          break;
+        }
+      if (near) continue;
+      const Refined r = refine(x, seedFromTriangle(c.triangle, c.bary));
+      ++refined;
+      done.push_back(y);
+      done.push_back(r.position);
+      if (r.distance2 < best.distance2) best = r;
+      if (refined >= 256) break;
+    }
+    return finish(x, best, refined);
+  }
+};
+
+SurfaceQuery::SurfaceQuery(const ManifoldSurface& surface, const SurfaceQueryOptions& options)
+    : impl_(std::make_unique<Impl>(surface, options)) {
+  if (options.resolution < 1) CARPUS_THROW_INPUT("surface query resolution must be >= 1, got ", options.resolution);
+  if (options.maxIterations < 1) CARPUS_THROW_INPUT("surface query maxIterations must be >= 1");
+  Impl& I = *impl_;
+  I.tess = tessellate(surface, options.resolution);
+  const Eigen::MatrixX3d& V = I.tess.mesh.vertices;
+  const Eigen::Vector3d lo = V.colwise().minCoeff(), hi = V.colwise().maxCoeff();
+  I.centre = 0.5 * (lo + hi);
+  I.scale = std::max((hi - lo).norm(), 1e-300);
+  I.vertices.resize(3 * static_cast<std::size_t>(V.rows()));
+  for (Eigen::Index i = 0; i < V.rows(); ++i)
+    for (int c = 0; c < 3; ++c) I.vertices[3 * i + c] = V(i, c) - I.centre[c];
+  const int nT = I.tess.mesh.nFaces();
+  I.triangles.resize(3 * static_cast<std::size_t>(nT));
+  for (int f = 0; f < nT; ++f)
+    for (int c = 0; c < 3; ++c) I.triangles[3 * f + c] = I.tess.mesh.faces[f][c];
+
+  // (s, t) of triangle corners inside the triangle's quad: the sites may be tagged with a
+  // neighbouring quad, so recover the grid position from the tessellation layout.
+  const int N = options.resolution;
+  I.triangleCoords.resize(nT);
+  {
+    int f = 0;
+    for (int q = 0; q < surface.nQuads(); ++q)
+      for (int i = 0; i < N; ++i)
+        for (int j = 0; j < N; ++j) {
+          const double s0 = double(i) / N, s1 = double(i + 1) / N, t0 = double(j) / N, t1 = double(j + 1) / N;
+          if ((i + j) % 2 == 0) {
+            I.triangleCoords[f++] = {s0, t0, s1, t0, s1, t1};
+            I.triangleCoords[f++] = {s0, t0, s1, t1, s0, t1};
+          } else {
+            I.triangleCoords[f++] = {s0, t0, s1, t0, s0, t1};
+            I.triangleCoords[f++] = {s1, t0, s1, t1, s0, t1};
+          }
+        }
+    CARPUS_ASSERT(f == nT, "tessellation layout changed");
+  }
+  // Tessellation error: |S(s, t) - T(s, t)| sampled inside every triangle, times the safety factor.
+  std::vector<double> errs(nT, 0.0);
+  tbb::parallel_for(0, nT, [&](int f) {
+    const auto& c = I.triangleCoords[f];
+    const int* t = &I.triangles[3 * static_cast<std::size_t>(f)];
+    double e = 0;
+    static const double B[7][3] = {{1 / 3., 1 / 3., 1 / 3.}, {.5, .5, 0}, {0, .5, .5}, {.5, 0, .5},
+                                   {2 / 3., 1 / 6., 1 / 6.}, {1 / 6., 2 / 3., 1 / 6.}, {1 / 6., 1 / 6., 2 / 3.}};
+    for (const auto& b : B) {
+      const SurfacePoint p{I.tess.triangleQuad[f], b[0] * c[0] + b[1] * c[2] + b[2] * c[4],
+                           b[0] * c[1] + b[1] * c[3] + b[2] * c[5]};
+      Eigen::Vector3d y = Eigen::Vector3d::Zero();
+      for (int k = 0; k < 3; ++k) y += b[k] * Eigen::Map<const Eigen::Vector3d>(&I.vertices[3 * t[k]]);
+      e = std::max(e, (surface.position(p) - I.centre - y).norm());
+    }
+    errs[f] = e;
+  });
+  I.tessError = options.errorSafety * (*std::max_element(errs.begin(), errs.end())) + 1e-9 * I.scale;
+  double cell = 0;
+  for (int f = 0; f < nT; ++f)
+    for (int k = 0; k < 3; ++k) {
+      const Eigen::Map<const Eigen::Vector3d> a(&I.vertices[3 * I.triangles[3 * f + k]]),
+          b(&I.vertices[3 * I.triangles[3 * f + (k + 1) % 3]]);
+      cell = std::max(cell, (a - b).norm());
+    }
+  I.cellSize = cell;
+  const PolyhedronTopology& M = surface.topology().manifold;
+  I.boundaryEdgeOfQuad.assign(4 * static_cast<std::size_t>(M.nFaces()), 0);
+  for (int q = 0; q < M.nFaces(); ++q)
+    for (int k = 0; k < 4; ++k) I.boundaryEdgeOfQuad[4 * q + k] = M.twin(M.faceHalfedge(q) + k) < 0;
+
+  std::vector<float> fv(I.vertices.begin(), I.vertices.end());
+  std::vector<unsigned> ti(I.triangles.begin(), I.triangles.end());
+  I.scene = detail::EmbreeScene::triangles(fv, ti);
+}
+
+SurfaceQuery::~SurfaceQuery() = default;
+SurfaceQuery::SurfaceQuery(SurfaceQuery&&) noexcept = default;
+SurfaceQuery& SurfaceQuery::operator=(SurfaceQuery&&) noexcept = default;
+
+const ManifoldSurface& SurfaceQuery::surface() const { return impl_->surface; }
+const Tessellation& SurfaceQuery::tessellation() const { return impl_->tess; }
+double SurfaceQuery::tessellationError() const { return impl_->tessError; }
+
+namespace {
+void checkFinite(const Eigen::Vector3d& x, Eigen::Index row) {
+  if (!x.allFinite())
+    CARPUS_THROW_INPUT("closest point: query point ", row, " has a non-finite coordinate (", x[0], ", ", x[1],
+                       ", ", x[2], ")");
+}
+}  // namespace
+
+ClosestPoint SurfaceQuery::closestPoint(const Eigen::Vector3d& x) const {
+  checkFinite(x, 0);
+  std::vector<Candidate> cands;
+  return impl_->query(x, std::numeric_limits<double>::infinity(), cands);
+}
+
+ClosestPoint SurfaceQuery::closestPointFrom(const Eigen::Vector3d& x, const SurfacePoint& seed) const {
+  checkFinite(x, 0);
+  if (!seed.valid() || seed.quad >= impl_->surface.nQuads())
+    CARPUS_THROW_INPUT("closest point: invalid seed (quad ", seed.quad, ", s ", seed.s, ", t ", seed.t, ")");
+  return impl_->finish(x, impl_->refine(x, seed), 1);
+}
+
+namespace {
+
+std::vector<int> mortonOrder(const Eigen::Ref<const Eigen::MatrixX3d>& X) {
+  const Eigen::Index n = X.rows();
+  std::vector<int> order(n);
+  std::iota(order.begin(), order.end(), 0);
+  if (n < 2) return order;
+  const Eigen::RowVector3d lo = X.colwise().minCoeff(), hi = X.colwise().maxCoeff();
+  const Eigen::RowVector3d ext = (hi - lo).cwiseMax(1e-300);
+  auto spread = [](std::uint64_t v) {
+    v &= 0x1fffff;
+    v = (v | v << 32) & 0x1f00000000ffffULL;
+    v = (v | v << 16) & 0x1f0000ff0000ffULL;
+    v = (v | v << 8) & 0x100f00f00f00f00fULL;
+    v = (v | v << 4) & 0x10c30c30c30c30c3ULL;
+    v = (v | v << 2) & 0x1249249249249249ULL;
+    return v;
+  };
+  std::vector<std::uint64_t> code(n);
+  for (Eigen::Index i = 0; i < n; ++i) {
+    std::uint64_t c = 0;
+    for (int d = 0; d < 3; ++d) {
+      const double u = (X(i, d) - lo[d]) / ext[d];
+      c |= spread(static_cast<std::uint64_t>(std::clamp(u, 0.0, 1.0) * 2097151.0)) << d;
+    }
+    code[i] = c;
+  }
+  std::sort(order.begin(), order.end(), [&](int a, int b) { return code[a] < code[b] || (code[a] == code[b] && a < b); });
+  return order;
+}
+
+template <typename F>
+void runParallel(int threads, int n, F&& body) {
+  const int grain = 512;
+  const int chunks = (n + grain - 1) / grain;
+  auto work = [&] {
+    tbb::parallel_for(0, chunks, [&](int c) { body(c * grain, std::min(n, (c + 1) * grain)); });
+  };
+  if (threads <= 0) {
+    work();
+  } else {
+    tbb::task_arena arena(threads);
+    arena.execute(work);
+  }
+}
+
+}  // namespace
+
+std::vector<ClosestPoint> SurfaceQuery::closestPoints(const Eigen::Ref<const Eigen::MatrixX3d>& X, int threads) const {
+  for (Eigen::Index i = 0; i < X.rows(); ++i) checkFinite(X.row(i).transpose(), i);
+  const int n = static_cast<int>(X.rows());
+  std::vector<ClosestPoint> out(n);
+  const std::vector<int> order = mortonOrder(X);
+  runParallel(threads, n, [&](int begin, int end) {
+    std::vector<Candidate> cands;
+    cands.reserve(64);
+    bool havePrev = false;
+    Eigen::Vector3d prev;
+    for (int k = begin; k < end; ++k) {
+      const int i = order[k];
+      const Eigen::Vector3d x = X.row(i).transpose();
+      // Any surface point bounds the distance: |x - S(prev)| >= d* >= d_tess - eps. Pad by 3 eps so
+      // that every triangle within d_tess + 2 eps is still found.
+      const double r0 = havePrev ? (x - prev).norm() + 3.0 * impl_->tessError : std::numeric_limits<double>::infinity();
+      out[i] = impl_->query(x, r0, cands);
+      prev = out[i].position;
+      havePrev = true;
+    }
+  });
+  return out;
+}
+
+std::vector<ClosestPoint> SurfaceQuery::closestPointsFrom(const Eigen::Ref<const Eigen::MatrixX3d>& X,
+                                                          const std::vector<SurfacePoint>& seeds, int threads) const {
+  if (seeds.size() != static_cast<std::size_t>(X.rows()))
+    CARPUS_THROW_INPUT("closest point: ", seeds.size(), " seeds for ", X.rows(), " points");
+  for (Eigen::Index i = 0; i < X.rows(); ++i) checkFinite(X.row(i).transpose(), i);
+  const int n = static_cast<int>(X.rows());
+  std::vector<ClosestPoint> out(n);
+  runParallel(threads, n, [&](int begin, int end) {
+    for (int i = begin; i < end; ++i) out[i] = closestPointFrom(X.row(i).transpose(), seeds[i]);
+  });
+  return out;
+}
+
+double SurfaceQuery::tessellationDistance(const Eigen::Vector3d& x, int* triangle) const {
+  checkFinite(x, 0);
+  PointQueryState st;
+  st.x = x - impl_->centre;
+  st.vertices = impl_->vertices.data();
+  st.triangles = impl_->triangles.data();
+  alignas(16) RTCPointQuery q;
+  q.x = static_cast<float>(st.x[0]);
+  q.y = static_cast<float>(st.x[1]);
+  q.z = static_cast<float>(st.x[2]);
+  q.time = 0;
+  q.radius = std::numeric_limits<float>::infinity();
+  RTCPointQueryContext ctx;
+  rtcInitPointQueryContext(&ctx);
+  rtcPointQuery(impl_->scene.scene(), &q, &ctx, pointQueryCallback, &st);
+  if (triangle) *triangle = st.bestTriangle;
+  return st.best;
+}
+
+RayHit SurfaceQuery::intersect(const Eigen::Vector3d& origin, const Eigen::Vector3d& direction, double tMin,
+                               double tMax) const {
+  checkFinite(origin, 0);
+  checkFinite(direction, 1);
+  const double dn = direction.norm();
+  if (!(dn > 0)) CARPUS_THROW_INPUT("ray cast: direction must be non-zero");
+  const Eigen::Vector3d d = direction / dn;
+  const Impl& I = *impl_;
+  RayHit out;
+  // Embree on the tessellation, with the interval widened by the tessellation error.
+  const Eigen::Vector3d o = origin - I.centre;
+  RTCRayHit rh;
+  rh.ray.org_x = static_cast<float>(o[0]);
+  rh.ray.org_y = static_cast<float>(o[1]);
+  rh.ray.org_z = static_cast<float>(o[2]);
+  rh.ray.dir_x = static_cast<float>(d[0]);
+  rh.ray.dir_y = static_cast<float>(d[1]);
+  rh.ray.dir_z = static_cast<float>(d[2]);
+  rh.ray.tnear = static_cast<float>(std::max(0.0, tMin - 4 * I.tessError));
+  rh.ray.tfar = tMax > 1e30 ? std::numeric_limits<float>::infinity() : static_cast<float>(tMax + 4 * I.tessError);
+  rh.ray.mask = 0xffffffff;
+  rh.ray.flags = 0;
+  rh.ray.time = 0;
+  rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
+  rh.hit.primID = RTC_INVALID_GEOMETRY_ID;
+  RTCIntersectContext ctx;
+  rtcInitIntersectContext(&ctx);
+  rtcIntersect1(I.scene.scene(), &ctx, &rh);
+  if (rh.hit.geomID == RTC_INVALID_GEOMETRY_ID) return out;
+  const unsigned f = rh.hit.primID;
+  const Eigen::Vector3d bary(1.0 - rh.hit.u - rh.hit.v, rh.hit.u, rh.hit.v);
+  SurfacePoint p = I.seedFromTriangle(f, bary);
+  double t = rh.ray.tfar;
+  // Newton on F(w, t) = S(w) - (origin + t d) = 0 in the nearest corner's chart.
+  const ChartAtlas& atlas = I.surface.atlas();
+  bool converged = false;
+  for (int it = 0; it < I.options.maxIterations; ++it) {
+    const int kb = ManifoldSurface::nearestCorner(p);
+    const int v = atlas.corner(p.quad, kb).vertex;
+    const Complex w0 = atlas.toChart(p, kb);
+    const SurfaceJet J = I.surface.evaluateInChart(p, kb, 1);
+    const Eigen::Vector3d F = J.position - origin - t * d;
+    if (F.norm() <= 1e-13 * I.scale) {
+      converged = true;
+      break;
+    }
+    Eigen::Matrix3d A;
+    A.col(0) = J.du;
+    A.col(1) = J.dv;
+    A.col(2) = -d;
+    const Eigen::Vector3d step = A.partialPivLu().solve(-F);
+    if (!step.allFinite()) break;
+    Eigen::Vector2d sw(step[0], step[1]);
+    if (sw.norm() > 0.5) sw *= 0.5 / sw.norm();
+    Complex wn = w0 + Complex(sw[0], sw[1]);
+    if (std::abs(wn) > 0.97) wn *= 0.97 / std::abs(wn);
+    p = atlas.fromChart(v, wn);
+    t += step[2];
+  }
+  if (!converged || t < tMin || t > tMax) {
+    out.status = converged ? Status::Success : Status::NoConvergence;
+    if (!converged) {
+      // Fall back to the tessellation hit.
+      out.hit = true;
+      out.t = rh.ray.tfar;
+      out.foot = I.seedFromTriangle(f, bary);
+      out.position = origin + out.t * d;
+      out.normal = I.surface.normal(out.foot);
+    }
+    return out;
+  }
+  out.hit = true;
+  out.t = t;
+  out.foot = p;
+  out.position = I.surface.position(p);
+  out.normal = I.surface.normal(p);
+  return out;
+}
+
+}  // namespace carpus

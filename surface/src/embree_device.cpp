@@ -1,0 +1,68 @@
+#include "embree_device.h"
+
+#include <cstring>
+#include <mutex>
+
+#include "carpus/surface/error.h"
+
+namespace carpus::detail {
+namespace {
+
+thread_local std::string lastError;
+
+void errorCallback(void*, RTCError code, const char* message) {
+  lastError = std::string("Embree error ") + std::to_string(static_cast<int>(code)) + ": " + (message ? message : "");
+}
+
+}  // namespace
+
+RTCDevice embreeDevice() {
+  static RTCDevice device = [] {
+    RTCDevice d = rtcNewDevice(nullptr);
+    if (!d) throw InternalError("Embree: cannot create a device (error " + std::to_string(static_cast<int>(rtcGetDeviceError(nullptr))) + ")");
+    rtcSetDeviceErrorFunction(d, errorCallback, nullptr);
+    return d;
+  }();
+  return device;
+}
+
+void checkEmbree(const char* what) {
+  const RTCError e = rtcGetDeviceError(embreeDevice());
+  if (e != RTC_ERROR_NONE) {
+    const std::string msg = lastError.empty() ? std::string("Embree error ") + std::to_string(static_cast<int>(e)) : lastError;
+    lastError.clear();
+    throw InternalError(std::string(what) + ": " + msg);
+  }
+}
+
+EmbreeScene EmbreeScene::triangles(const std::vector<float>& vertices, const std::vector<unsigned>& indices) {
+  if (vertices.empty() || indices.empty()) CARPUS_THROW_INPUT("Embree scene: no triangles");
+  RTCDevice dev = embreeDevice();
+  EmbreeScene s;
+  s.scene_ = rtcNewScene(dev);
+  checkEmbree("rtcNewScene");
+  rtcSetSceneBuildQuality(s.scene_, RTC_BUILD_QUALITY_HIGH);
+  rtcSetSceneFlags(s.scene_, RTC_SCENE_FLAG_ROBUST);
+  RTCGeometry g = rtcNewGeometry(dev, RTC_GEOMETRY_TYPE_TRIANGLE);
+  checkEmbree("rtcNewGeometry");
+  const std::size_t nv = vertices.size() / 3, nt = indices.size() / 3;
+  auto* vb = static_cast<float*>(rtcSetNewGeometryBuffer(g, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3,
+                                                         3 * sizeof(float), nv));
+  auto* ib = static_cast<unsigned*>(rtcSetNewGeometryBuffer(g, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3,
+                                                            3 * sizeof(unsigned), nt));
+  if (!vb || !ib) {
+    rtcReleaseGeometry(g);
+    checkEmbree("rtcSetNewGeometryBuffer");
+    throw InternalError("Embree: cannot allocate geometry buffers");
+  }
+  std::memcpy(vb, vertices.data(), vertices.size() * sizeof(float));
+  std::memcpy(ib, indices.data(), indices.size() * sizeof(unsigned));
+  rtcCommitGeometry(g);
+  rtcAttachGeometry(s.scene_, g);
+  rtcReleaseGeometry(g);
+  rtcCommitScene(s.scene_);
+  checkEmbree("rtcCommitScene");
+  return s;
+}
+
+}  // namespace carpus::detail

@@ -1,0 +1,46 @@
+// Move-only RAII wrappers of Embree 3 objects (internal; Embree never appears in public headers).
+// One process-wide device; its error callback records the last error, and every wrapper call
+// checks it and throws carpus::InternalError (or InvalidInput for bad geometry).
+#pragma once
+
+#include <embree3/rtcore.h>
+
+#include <string>
+#include <vector>
+
+namespace carpus::detail {
+
+/// The shared Embree device (created on first use, thread-safe).
+RTCDevice embreeDevice();
+/// Throws if the device reports an error; `what` names the operation.
+void checkEmbree(const char* what);
+
+class EmbreeScene {
+ public:
+  EmbreeScene() = default;
+  ~EmbreeScene() { reset(); }
+  EmbreeScene(EmbreeScene&& o) noexcept : scene_(o.scene_) { o.scene_ = nullptr; }
+  EmbreeScene& operator=(EmbreeScene&& o) noexcept {
+    if (this != &o) {
+      reset();
+      scene_ = o.scene_;
+      o.scene_ = nullptr;
+    }
+    return *this;
+  }
+  EmbreeScene(const EmbreeScene&) = delete;
+  EmbreeScene& operator=(const EmbreeScene&) = delete;
+
+  /// A committed scene of one triangle geometry (vertices xyz interleaved, triangles 3 indices each).
+  static EmbreeScene triangles(const std::vector<float>& vertices, const std::vector<unsigned>& indices);
+  RTCScene scene() const { return scene_; }
+  void reset() {
+    if (scene_) rtcReleaseScene(scene_);
+    scene_ = nullptr;
+  }
+
+ private:
+  RTCScene scene_ = nullptr;
+};
+
+}  // namespace carpus::detail

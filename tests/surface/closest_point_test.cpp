@@ -1,0 +1,235 @@
+// Smooth closest point: analytic references (offsets along the normal), brute force over a dense
+// (quad, s, t) grid refined by Newton, the Embree triangle bound, thread independence, ray casts.
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <Eigen/Geometry>
+#include <random>
+
+#include "carpus/surface/closest_point.h"
+#include "surface/test_shapes.h"
+
+using namespace carpus;
+using namespace carpus::test;
+using ::testing::HasSubstr;
+
+namespace {
+
+ManifoldSurface makeSurface(const PolygonMesh& m, int levels = 1) {
+  SurfaceOptions o;
+  o.levels = levels;
+  return ManifoldSurface::fromGenerator(poly(m), o);
+}
+
+// Exhaustive reference: distances to a dense (quad, s, t) grid, then Newton (local refinement) from
+// every grid sample within a margin of the best; the best refined answer.
+struct BruteForce {
+  const SurfaceQuery& query;
+  std::vector<SurfacePoint> sites;
+  Eigen::MatrixX3d positions;
+  BruteForce(const SurfaceQuery& q, int n) : query(q) {
+    const ManifoldSurface& S = q.surface();
+    for (int quad = 0; quad < S.nQuads(); ++quad)
+      for (int i = 0; i <= n; ++i)
+        for (int j = 0; j <= n; ++j) sites.push_back({quad, double(i) / n, double(j) / n});
+    positions.resize(static_cast<Eigen::Index>(sites.size()), 3);
+    for (std::size_t k = 0; k < sites.size(); ++k) positions.row(static_cast<Eigen::Index>(k)) = S.position(sites[k]).transpose();
+  }
+  // Refines from the best grid sample of every quad whose best sample is within `margin` of the
+  // overall best (every region that can hold the minimum).
+  ClosestPoint operator()(const Eigen::Vector3d& x, double margin) const {
+    const Eigen::VectorXd d = (positions.rowwise() - x.transpose()).rowwise().norm();
+    const double best = d.minCoeff();
+    const int nq = query.surface().nQuads();
+    std::vector<Eigen::Index> bestOfQuad(nq, -1);
+    for (Eigen::Index k = 0; k < d.size(); ++k) {
+      if (d[k] > best + margin) continue;
+      Eigen::Index& b = bestOfQuad[sites[k].quad];
+      if (b < 0 || d[k] < d[b]) b = k;
+    }
+    ClosestPoint out;
+    out.distance = std::numeric_limits<double>::infinity();
+    for (Eigen::Index k : bestOfQuad) {
+      if (k < 0) continue;
+      const ClosestPoint c = query.closestPointFrom(x, sites[k]);
+      if (c.distance < out.distance) out = c;
+    }
+    return out;
+  }
+};
+
+}  // namespace
+
+TEST(ClosestPoint, PointsOnTheSurfaceGiveZero) {
+  const ManifoldSurface S = makeSurface(genus2Mesh());
+  const SurfaceQuery Q(S);
+  for (const SurfacePoint& p : randomPoints(S.nQuads(), 500, 1)) {
+    const Eigen::Vector3d y = S.position(p);
+    const ClosestPoint c = Q.closestPoint(y);
+    EXPECT_LT(c.distance, 1e-9);
+    EXPECT_EQ(c.status, Status::Success);
+    EXPECT_TRUE(std::isfinite(c.signedDistance));
+    EXPECT_LT((c.position - y).norm(), 1e-9);
+  }
+}
+
+TEST(ClosestPoint, OffsetsAlongTheNormalAreRecoveredExactly) {
+  // x = S(p) + d n(p) has closest point S(p) at distance |d| when |d| is below the local radius of
+  // curvature: an analytic reference on any surface, including near extraordinary vertices and in
+  // saddles (the genus-2 voxel shape has both).
+  for (const PolygonMesh& m : {genus2Mesh(), genus1Mesh(), tubeMesh()}) {
+    const ManifoldSurface S = makeSurface(m);
+    const SurfaceQuery Q(S);
+    std::mt19937 rng(4);
+    std::uniform_real_distribution<double> u(-1, 1);
+    int tested = 0;
+    for (const SurfacePoint& p : randomPoints(S.nQuads(), 1500, 2)) {
+      const SurfaceGeometry g = S.geometry(p);
+      const double kmax = std::max(std::abs(g.k1), std::abs(g.k2));
+      const double d = 0.3 * u(rng) / std::max(kmax, 0.2);
+      const Eigen::Vector3d x = g.position + d * g.normal;
+      const ClosestPoint c = Q.closestPoint(x);
+      // Another part of the surface may be closer (thin regions): then the found distance is smaller.
+      if (c.distance < std::abs(d) - 1e-9) continue;
+      ++tested;
+      EXPECT_NEAR(c.distance, std::abs(d), 1e-9);
+      EXPECT_NEAR(c.signedDistance, d, 1e-9);
+      EXPECT_LT((c.position - g.position).norm(), 1e-7);
+    }
+    EXPECT_GT(tested, 1200);
+  }
+  // Near extraordinary vertices explicitly: sample at manifold vertices of valence != 4.
+  const ManifoldSurface S = makeSurface(genus2Mesh());
+  const SurfaceQuery Q(S);
+  int evs = 0;
+  for (int v = 0; v < S.nCharts(); ++v) {
+    const ChartInfo& info = S.atlas().chart(v);
+    if (info.valence == 4) continue;
+    ++evs;
+    for (double r : {0.0, 0.01, 0.1}) {
+      const SurfacePoint p = S.atlas().fromChart(v, Complex(r, 0.5 * r));
+      const SurfaceGeometry g = S.geometry(p);
+      const double d = 0.5 / std::max({std::abs(g.k1), std::abs(g.k2), 0.2});
+      for (double sgn : {-1.0, 1.0}) {
+        const ClosestPoint c = Q.closestPoint(g.position + sgn * d * g.normal);
+        EXPECT_NEAR(c.signedDistance, sgn * d, 1e-9) << "valence " << info.valence;
+      }
+    }
+  }
+  EXPECT_GT(evs, 10);
+}
+
+TEST(ClosestPoint, MatchesBruteForceInABandAndStaysWithinTheTessellationBound) {
+  for (const PolygonMesh& m : {genus1Mesh(), genus2Mesh()}) {
+    const ManifoldSurface S = makeSurface(m);
+    const SurfaceQuery Q(S);
+    const BruteForce brute(Q, 12);
+    // 10,000 random points within +-3 mm of the surface.
+    std::mt19937 rng(11);
+    std::uniform_real_distribution<double> u(-3, 3);
+    const auto sites = randomPoints(S.nQuads(), 10000, 12);
+    Eigen::MatrixX3d X(10000, 3);
+    for (int i = 0; i < 10000; ++i) X.row(i) = (S.position(sites[i]) + u(rng) * S.normal(sites[i])).transpose();
+    const std::vector<ClosestPoint> res = Q.closestPoints(X);
+    double worst = 0, worstTess = 0;
+    for (int i = 0; i < 10000; ++i) {
+      const ClosestPoint ref = brute(X.row(i).transpose(), 1.0);
+      worst = std::max(worst, std::abs(res[i].distance - ref.distance));
+      const double dt = Q.tessellationDistance(X.row(i).transpose());
+      worstTess = std::max(worstTess, res[i].distance - dt);
+      ASSERT_LE(res[i].distance, ref.distance + 1e-9) << "point " << i;
+    }
+    EXPECT_LT(worst, 1e-9);
+    EXPECT_LE(worstTess, Q.tessellationError());
+  }
+}
+
+TEST(ClosestPoint, CentreOfANearSphereAndFarPoints) {
+  const ManifoldSurface S = makeSurface(cubeMesh(), 2);
+  const SurfaceQuery Q(S);
+  const BruteForce brute(Q, 16);
+  const Eigen::Vector3d centre = S.manifoldPositions().colwise().mean();
+  const ClosestPoint c = Q.closestPoint(centre);
+  const ClosestPoint ref = brute(centre, 1e-3);
+  EXPECT_NEAR(c.distance, ref.distance, 1e-9);
+  EXPECT_LT(c.signedDistance, 0);  // inside
+  EXPECT_GT(c.candidates, 1);      // many regions at almost the same distance
+  const double size = (S.manifoldPositions().colwise().maxCoeff() - S.manifoldPositions().colwise().minCoeff()).norm();
+  for (const Eigen::Vector3d dir : {Eigen::Vector3d(1, 0.3, -0.2), Eigen::Vector3d(-0.1, 1, 0.7)}) {
+    const Eigen::Vector3d x = centre + 1000 * size * dir.normalized();
+    const ClosestPoint f = Q.closestPoint(x);
+    const ClosestPoint fr = brute(x, 1e-3 * size);
+    EXPECT_NEAR(f.distance, fr.distance, 1e-9 * f.distance);
+    EXPECT_GT(f.signedDistance, 0);
+  }
+}
+
+TEST(ClosestPoint, ThreadCountIndependenceAndWarmStart) {
+  const ManifoldSurface S = makeSurface(genus2Mesh());
+  const SurfaceQuery Q(S);
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> u(-2, 2);
+  const auto sites = randomPoints(S.nQuads(), 5000, 8);
+  Eigen::MatrixX3d X(5000, 3);
+  for (int i = 0; i < 5000; ++i) X.row(i) = (S.position(sites[i]) + u(rng) * S.normal(sites[i])).transpose();
+  const auto a = Q.closestPoints(X, 1), b = Q.closestPoints(X, 2);
+  for (int i = 0; i < 5000; ++i) {
+    ASSERT_EQ(a[i].distance, b[i].distance);
+    ASSERT_EQ(a[i].foot.quad, b[i].foot.quad);
+    ASSERT_EQ(a[i].foot.s, b[i].foot.s);
+  }
+  // Warm start from the answer of slightly moved points converges to the same global answer.
+  std::vector<SurfacePoint> seeds;
+  for (const auto& r : a) seeds.push_back(r.foot);
+  const Eigen::MatrixX3d Y = X.array() + 0.01;
+  const auto warm = Q.closestPointsFrom(Y, seeds, 2);
+  const auto cold = Q.closestPoints(Y, 2);
+  int same = 0;
+  for (int i = 0; i < 5000; ++i) same += std::abs(warm[i].distance - cold[i].distance) < 1e-9;
+  EXPECT_GT(same, 4950);
+}
+
+TEST(ClosestPoint, RejectsNonFinitePointsNamingTheIndex) {
+  const SurfaceQuery Q(makeSurface(cubeMesh()));
+  Eigen::MatrixX3d X = Eigen::MatrixX3d::Zero(10, 3);
+  X(7, 2) = std::numeric_limits<double>::quiet_NaN();
+  try {
+    Q.closestPoints(X);
+    FAIL();
+  } catch (const InvalidInput& e) {
+    EXPECT_THAT(e.what(), HasSubstr("query point 7 has a non-finite coordinate"));
+  }
+  EXPECT_THROW(Q.closestPoint(Eigen::Vector3d(0, std::numeric_limits<double>::infinity(), 0)), InvalidInput);
+}
+
+TEST(ClosestPoint, RayCastRefinedOnTheSmoothSurface) {
+  const ManifoldSurface S = makeSurface(genus1Mesh());
+  const SurfaceQuery Q(S);
+  int hits = 0;
+  for (const SurfacePoint& p : randomPoints(S.nQuads(), 300, 6)) {
+    const SurfaceGeometry g = S.geometry(p);
+    const Eigen::Vector3d origin = g.position + 0.5 * g.normal;
+    const RayHit h = Q.intersect(origin, -g.normal);
+    ASSERT_TRUE(h.hit);
+    if (std::abs(h.t - 0.5) > 1e-6) continue;  // another sheet in front (not expected at 0.5 mm)
+    ++hits;
+    EXPECT_NEAR(h.t, 0.5, 1e-9);
+    EXPECT_LT((h.position - g.position).norm(), 1e-8);
+    EXPECT_LT((S.position(h.foot) - (origin - h.t * g.normal)).norm(), 1e-9);
+  }
+  EXPECT_GT(hits, 290);
+  // A ray pointing away misses.
+  const Eigen::Vector3d far(1e4, 1e4, 1e4);
+  EXPECT_FALSE(Q.intersect(far, Eigen::Vector3d(1, 1, 1)).hit);
+}
+
+TEST(ClosestPoint, OpenBoundaryFeet) {
+  // Points beyond the open end of a tube project onto its boundary curve.
+  const ManifoldSurface S = makeSurface(tubeMesh());
+  const SurfaceQuery Q(S);
+  const double zmax = Q.tessellation().mesh.vertices.col(2).maxCoeff();
+  const ClosestPoint c = Q.closestPoint(Eigen::Vector3d(12, 0, zmax + 5));
+  EXPECT_TRUE(c.onBoundary);
+  EXPECT_EQ(c.status, Status::Success);
+  EXPECT_NEAR(c.position.z(), zmax, 0.5);
+}
