@@ -141,6 +141,7 @@ class Source {
 
   std::size_t lineAt(std::size_t offset) const {
     offset = std::min(offset, data_.size());
+    if (offset == data_.size() && offset > 0 && data_[offset - 1] == '\n') --offset;  // end of file: last line
     return 1 + static_cast<std::size_t>(std::count(data_.begin(), data_.begin() + static_cast<std::ptrdiff_t>(offset), '\n'));
   }
   template <typename... A>
@@ -363,7 +364,8 @@ PolygonMesh readOff(const Source& src, const MeshReadOptions& opt) {
   if (nv < 0 || nf < 0) src.failLine(lines.lineNo(), "negative vertex or face count (", nv, " ", nf, ")");
   // each vertex line takes >= 6 bytes ("0 0 0\n"), each face line >= 8 ("3 0 1 2\n")
   const double remaining = static_cast<double>(src.size() - lines.pos());
-  if (6.0 * static_cast<double>(nv) + 8.0 * static_cast<double>(nf) > remaining + 2.0)
+  // (far too large counts are rejected here; a slightly short file gets a precise message below)
+  if (6.0 * static_cast<double>(nv) + 8.0 * static_cast<double>(nf) > 2.0 * remaining + 64.0)
     src.failLine(lines.lineNo(), "header says ", nv, " vertices and ", nf, " faces but only ",
                  src.size() - lines.pos(), " bytes follow");
   std::vector<double> xyz, nxyz;
@@ -551,6 +553,7 @@ class PlyReader {
     if (format_ == Format::Ascii) {
       std::string_view tok;
       if (!nextToken(tok)) src_.failAt(pos_, "file ends inside ", where(e, i));
+      valueAt_ = tokStart_;
       double v = 0;
       if (!parseDouble(tok, v)) src_.failAt(tokStart_, shown(tok), " is not a number (in ", where(e, i), ")");
       if (!plyIsFloat(t) && v != std::floor(v))
@@ -560,6 +563,7 @@ class PlyReader {
     const std::size_t n = plySize(t);
     if (src_.size() - pos_ < n) src_.failByte(pos_, "file ends inside ", where(e, i));
     const char* p = src_.data().data() + pos_;
+    valueAt_ = pos_;
     pos_ += n;
     const bool be = format_ == Format::BinaryBE;
     switch (t) {
@@ -575,7 +579,7 @@ class PlyReader {
     return 0;
   }
 
-  std::size_t valueStart() const { return format_ == Format::Ascii ? tokStart_ : pos_; }
+  std::size_t valueStart() const { return valueAt_; }  ///< where the value read last starts
 
   // --- body ------------------------------------------------------------------------------------
 
@@ -639,7 +643,7 @@ class PlyReader {
       minBytes += per * static_cast<double>(e.count);
     }
     const std::size_t left = src_.size() - bodyStart_;
-    if (minBytes > static_cast<double>(left) + 1.0)
+    if (minBytes > 2.0 * static_cast<double>(left) + 64.0)  // slightly short files: precise message later
       src_.failLine(headerEndLine_, "the header declares ", vertexEl->count, " vertices",
                     faceEl ? detail::concat(" and ", faceEl->count, " faces") : std::string(),
                     " but only ", left, " bytes of data follow");
@@ -723,6 +727,7 @@ class PlyReader {
   std::size_t headerEndLine_ = 0;
   std::size_t pos_ = 0;
   std::size_t tokStart_ = 0;
+  std::size_t valueAt_ = 0;
 };
 
 // ------------------------------------------------------------------------------------------------
@@ -1113,10 +1118,11 @@ class VtkReader {
       pos_ += bytes;
       return;
     }
-    // ASCII: each value takes at least 2 bytes (a digit and a separator)
-    if (static_cast<double>(count) * 2.0 > static_cast<double>(left) + 1.0)
-      src_.failAt(d_.size(), "file ends inside ", what, " (expected ", count, " values, only ", left,
-                  " bytes follow from line ", src_.lineAt(pos_), ")");
+    // ASCII: each value takes at least 2 bytes (a digit and a separator); far too large counts are
+    // rejected before allocating, a slightly short block gets the precise message below
+    if (static_cast<double>(count) > static_cast<double>(left) + 64.0)
+      src_.failAt(pos_, "file ends inside ", what, " (expected ", count, " values but only ", left,
+                  " bytes follow)");
     if (outD) outD->reserve(static_cast<std::size_t>(count));
     if (outI) outI->reserve(static_cast<std::size_t>(count));
     for (long long i = 0; i < count; ++i) {
@@ -1404,7 +1410,9 @@ class InventorReader {
       word = d_.substr(at_, pos_ - at_);
       return Tok::String;
     }
-    while (pos_ < d_.size() && !isSpace(d_[pos_]) && std::strchr("{}[],#\"", d_[pos_]) == nullptr) ++pos_;
+    while (pos_ < d_.size() && !isSpace(d_[pos_]) &&
+           (d_[pos_] == '\0' || std::strchr("{}[],#\"", d_[pos_]) == nullptr))
+      ++pos_;
     word = d_.substr(at_, pos_ - at_);
     return Tok::Word;
   }
