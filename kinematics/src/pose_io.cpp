@@ -498,9 +498,12 @@ std::vector<RigidTransform> parseMotionFile(std::istream& in, const std::string&
                        "4 lines, bones ", joinNames({bones.begin(), bones.end()}), "); first incomplete: bone ",
                        bones[complete]);
   }
-  if (dataLines > kLines)
-    CARPUS_THROW_INPUT(source, ": line ", kLines + 1,
+  if (dataLines > kLines) {
+    size_t extra = kLines;
+    while (isBlank(lines[extra])) ++extra;
+    CARPUS_THROW_INPUT(source, ": line ", extra + 1,
                        ": unexpected data after the 15 bone blocks (60 lines); only blank lines may follow");
+  }
   return poses;
 }
 

@@ -143,7 +143,7 @@ Eigen::Vector3d RigidTransform::apply(const Eigen::Vector3d& point) const {
   return rotation * point + translation;
 }
 
-Eigen::MatrixX3d RigidTransform::apply(const Eigen::MatrixX3d& points) const {
+Eigen::MatrixX3d RigidTransform::applyToRows(const Eigen::MatrixX3d& points) const {
   Eigen::MatrixX3d out = points * rotation.transpose();
   out.rowwise() += translation.transpose();
   return out;

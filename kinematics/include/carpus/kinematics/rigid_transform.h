@@ -47,8 +47,9 @@ struct RigidTransform {
 
   /// R p + t.
   Eigen::Vector3d apply(const Eigen::Vector3d& point) const;
-  /// Applies the transform to every row of `points` (#P x 3).
-  Eigen::MatrixX3d apply(const Eigen::MatrixX3d& points) const;
+  /// Applies the transform to every row of `points` (#P x 3). (A separate name, so that Eigen
+  /// expressions passed to apply() are not ambiguous.)
+  Eigen::MatrixX3d applyToRows(const Eigen::MatrixX3d& points) const;
   /// R v (directions, normals: no translation).
   Eigen::Vector3d applyToVector(const Eigen::Vector3d& vector) const;
 
