@@ -1,7 +1,8 @@
 file(GLOB app_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
 if(app_sources)
+  find_package(CLI11 CONFIG REQUIRED)
   add_executable(carpus ${app_sources})
-  set(links carpus::surface)
+  set(links carpus::surface CLI11::CLI11 nlohmann_json::nlohmann_json)
   foreach(layer fit kinematics analysis)
     if(TARGET carpus::${layer})
       list(APPEND links carpus::${layer})
@@ -9,7 +10,8 @@ if(app_sources)
   endforeach()
   target_link_libraries(carpus PRIVATE ${links})
   target_compile_options(carpus PRIVATE ${CARPUS_WARNINGS})
-  target_compile_definitions(carpus PRIVATE CARPUS_DATA_DIR="${PROJECT_SOURCE_DIR}/data"
+  target_compile_definitions(carpus PRIVATE CARPUS_VERSION="${PROJECT_VERSION}"
+    CARPUS_DATA_DIR="${PROJECT_SOURCE_DIR}/data"
     CARPUS_INSTALLED_DATA_DIR="${CMAKE_INSTALL_FULL_DATADIR}/carpus")
   install(TARGETS carpus RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 endif()
