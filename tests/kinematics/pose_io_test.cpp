@@ -231,6 +231,9 @@ TEST(MotionFile, ReadsCrlfTabsAndTrailingBlankLines) {
   text = replaceLine(text, 4, "  +1.5e1\t-2.0E-1 3");
   std::istringstream in(text);
   EXPECT_EQ(ck::parseMotionFile(in, "m")[0].translation, Eigen::Vector3d(15.0, -0.2, 3.0));
+  // A UTF-8 byte order mark is skipped.
+  std::istringstream bom("\xEF\xBB\xBF" + motionText(poses, " ", "\r\n"));
+  EXPECT_TRUE(ck::parseMotionFile(bom, "m")[0].isApprox(poses[0], 0.0, 0.0));
   EXPECT_EQ(ck::motionFileBones()[3], "lun");
   EXPECT_EQ(ck::motionFileBones()[14], "mc5");
 }
