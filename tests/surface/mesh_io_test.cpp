@@ -1,6 +1,7 @@
 // Tests of the mesh readers and writers (surface/src/mesh_io*.cpp) and of AtomicFile.
 // Small files of every format and encoding are written by the tests into a temporary folder.
 #include <gtest/gtest.h>
+#include <sys/wait.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -892,12 +893,51 @@ TEST(MeshIoWrite, UnwritablePlacesNameThePath) {
   const std::string notDir = dir.write("file", "x") + "/m.vtk";
   EXPECT_HAS(errorOf([&] { carpus::writeMesh(notDir, m); }), notDir + ": cannot create file for writing");
   EXPECT_HAS(errorOf([&] { carpus::writeMesh(dir.file("m.off"), m); }), "m.off: cannot write meshes with extension '.off' (supported: .ply .obj .stl .vtk)");
+}
+
+TEST(MeshIoWrite, ReadOnlyFolderErrorNamesThePath) {
+  TempDir dir;
+  const PolygonMesh m = testMesh();
+  fs::permissions(dir.path(), fs::perms::owner_all | fs::perms::group_read | fs::perms::group_exec |
+                                  fs::perms::others_read | fs::perms::others_exec);
   fs::create_directories(dir.path() / "ro");
-  fs::permissions(dir.path() / "ro", fs::perms::owner_read | fs::perms::owner_exec);
-  if (::geteuid() == 0) GTEST_SKIP() << "running as root: a read-only folder is writable, that case is not testable here";
+  fs::permissions(dir.path() / "ro", fs::perms::owner_read | fs::perms::owner_exec | fs::perms::group_read |
+                                         fs::perms::group_exec | fs::perms::others_read | fs::perms::others_exec);
   const std::string ro = dir.file("ro/m.ply");
-  EXPECT_HAS(errorOf([&] { carpus::writeMesh(ro, m); }), ro + ": cannot create file for writing");
-  EXPECT_HAS(errorOf([&] { carpus::writeMesh(ro, m); }), "Permission denied");
+  auto attempt = [&]() -> std::string {
+    try {
+      carpus::writeMesh(ro, m);
+    } catch (const carpus::InvalidInput& e) {
+      return e.what();
+    }
+    return "no error";
+  };
+  std::string message;
+  if (::geteuid() != 0) {
+    message = attempt();
+  } else {  // root may write anywhere: try as user "nobody" in a child process
+    int fds[2];
+    ASSERT_EQ(::pipe(fds), 0);
+    const pid_t pid = ::fork();
+    ASSERT_GE(pid, 0);
+    if (pid == 0) {
+      ::close(fds[0]);
+      const std::string r = (::setgid(65534) == 0 && ::setuid(65534) == 0) ? attempt() : "cannot drop privileges";
+      const ssize_t w = ::write(fds[1], r.data(), r.size());
+      ::_exit(w < 0 ? 1 : 0);
+    }
+    ::close(fds[1]);
+    char buf[4096];
+    ssize_t n;
+    while ((n = ::read(fds[0], buf, sizeof buf)) > 0) message.append(buf, static_cast<std::size_t>(n));
+    ::close(fds[0]);
+    int status = 0;
+    ::waitpid(pid, &status, 0);
+    if (message == "cannot drop privileges") GTEST_SKIP() << "running as root and cannot switch to user nobody";
+  }
+  EXPECT_HAS(message, ro + ": cannot create file for writing");
+  EXPECT_HAS(message, "Permission denied");
+  EXPECT_FALSE(fs::exists(ro));
 }
 
 // ================================================================================================
