@@ -1,0 +1,368 @@
+// End-to-end tests of the `carpus` command-line tool: runs the built executable (CARPUS_CLI) in a
+// temporary folder, parses its JSON and checks the numbers against counts computed here, directly
+// from the generator OBJ files; and checks that every kind of bad input gives a non-zero exit, one
+// line "carpus: error: ..." on stderr and no output file.
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <set>
+#include <sstream>
+#include <string>
+#include <vector>
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+namespace {
+
+const std::string kGenerators = std::string(CARPUS_SOURCE_DIR) + "/data/generators/";
+
+std::string readText(const fs::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::ostringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+std::string quote(const std::string& s) {
+  std::string q = "'";
+  for (char c : s) q += (c == '\'') ? std::string("'\\''") : std::string(1, c);
+  return q + "'";
+}
+
+int countLines(const std::string& s) {
+  int n = 0;
+  for (char c : s) n += (c == '\n');
+  if (!s.empty() && s.back() != '\n') ++n;
+  return n;
+}
+
+// Counts of a polygon mesh read from an OBJ file independently of carpus, and the counts of its
+// Catmull-Clark refinements.
+struct MeshCounts {
+  long vertices = 0, edges = 0, faces = 0;
+  long faceDegreeSum = 0;
+  int boundaryLoops = 0;
+  int genus = 0;
+};
+
+MeshCounts objCounts(const std::string& path) {
+  std::ifstream in(path);
+  EXPECT_TRUE(in) << path;
+  std::vector<std::vector<long>> faces;
+  long nv = 0;
+  std::string line;
+  while (std::getline(in, line)) {
+    std::istringstream ls(line);
+    std::string tag;
+    ls >> tag;
+    if (tag == "v") {
+      ++nv;
+    } else if (tag == "f") {
+      std::vector<long> f;
+      std::string w;
+      while (ls >> w) f.push_back(std::stol(w.substr(0, w.find('/'))) - 1);
+      faces.push_back(f);
+    }
+  }
+  MeshCounts c;
+  c.vertices = nv;
+  c.faces = static_cast<long>(faces.size());
+  std::map<std::pair<long, long>, int> directed;
+  for (const auto& f : faces) {
+    c.faceDegreeSum += static_cast<long>(f.size());
+    for (std::size_t i = 0; i < f.size(); ++i) ++directed[{f[i], f[(i + 1) % f.size()]}];
+  }
+  std::set<std::pair<long, long>> undirected;
+  std::map<long, long> boundaryNext;  // boundary half-edge a -> b (no twin b -> a)
+  for (const auto& [e, n] : directed) {
+    undirected.insert({std::min(e.first, e.second), std::max(e.first, e.second)});
+    if (!directed.count({e.second, e.first})) boundaryNext[e.first] = e.second;
+  }
+  c.edges = static_cast<long>(undirected.size());
+  std::set<long> seen;
+  for (const auto& [start, unused] : boundaryNext) {
+    if (seen.count(start)) continue;
+    ++c.boundaryLoops;
+    for (long v = start; !seen.count(v); v = boundaryNext.at(v)) seen.insert(v);
+  }
+  const long chi = c.vertices - c.edges + c.faces;
+  c.genus = static_cast<int>((2 - chi - c.boundaryLoops) / 2);  // the test generators are connected
+  return c;
+}
+
+// Manifold polyhedron after `levels` Catmull-Clark steps: vertices (charts), edges, quads.
+struct Refined {
+  long vertices, edges, quads;
+};
+
+Refined refine(const MeshCounts& g, int levels) {
+  Refined r{g.vertices + g.edges + g.faces, 2 * g.edges + g.faceDegreeSum, g.faceDegreeSum};
+  for (int l = 1; l < levels; ++l) r = {r.vertices + r.edges + r.quads, 2 * r.edges + 4 * r.quads, 4 * r.quads};
+  return r;
+}
+
+struct CliRun {
+  int code = -1;
+  std::string out, err;
+};
+
+class CliTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    std::string pattern = (fs::temp_directory_path() / "carpus-cli-test-XXXXXX").string();
+    ASSERT_NE(::mkdtemp(pattern.data()), nullptr);
+    dir_ = pattern;
+  }
+  void TearDown() override {
+    std::error_code ec;
+    fs::remove_all(dir_, ec);
+  }
+
+  // Runs `carpus <args>` in the temporary folder.
+  CliRun carpus(const std::string& args) const {
+    const std::string out = (dir_ / ".stdout").string(), err = (dir_ / ".stderr").string();
+    const std::string command = "cd " + quote(dir_.string()) + " && " + quote(CARPUS_CLI) + " " + args +
+                                " > " + quote(out) + " 2> " + quote(err);
+    const int status = std::system(command.c_str());
+    CliRun r;
+    r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+    r.out = readText(out);
+    r.err = readText(err);
+    fs::remove(out);
+    fs::remove(err);
+    return r;
+  }
+
+  json carpusJson(const std::string& args) const {
+    const CliRun r = carpus(args);
+    EXPECT_EQ(r.code, 0) << "carpus " << args << "\nstderr: " << r.err;
+    EXPECT_EQ(countLines(r.out), 1) << r.out;
+    try {
+      return json::parse(r.out);
+    } catch (const std::exception& e) {
+      ADD_FAILURE() << "carpus " << args << ": stdout is not JSON (" << e.what() << "): " << r.out;
+      return json::object();
+    }
+  }
+
+  // A failed run: the exit code, one error line naming what is wrong, and no output written.
+  void expectFailure(const CliRun& r, int code, const std::vector<std::string>& mentions) const {
+    EXPECT_EQ(r.code, code) << r.err;
+    EXPECT_EQ(countLines(r.err), 1) << r.err;
+    EXPECT_EQ(r.err.rfind("carpus: error: ", 0), 0u) << r.err;
+    EXPECT_TRUE(r.out.empty()) << r.out;
+    for (const std::string& m : mentions) EXPECT_NE(r.err.find(m), std::string::npos) << "'" << m << "' in " << r.err;
+  }
+
+  // Files in the temporary folder (recursively), e.g. to check that nothing was left behind.
+  std::vector<std::string> files() const {
+    std::vector<std::string> names;
+    for (const auto& e : fs::recursive_directory_iterator(dir_))
+      if (e.is_regular_file()) names.push_back(fs::relative(e.path(), dir_).string());
+    return names;
+  }
+
+  void writeFile(const std::string& name, const std::string& content) const {
+    std::ofstream(dir_ / name, std::ios::binary) << content;
+  }
+
+  fs::path dir_;
+};
+
+// surface -> tessellate -> inspect on one generator, with the counts checked against `g`.
+void checkPipeline(const CliTest& t, const json& surface, const json& tess, const json& info,
+                   const MeshCounts& g, int levels, int k, int resolution) {
+  const Refined m = refine(g, levels);
+  for (const json* j : {&surface, &info}) {
+    EXPECT_EQ((*j)["quads"], m.quads);
+    EXPECT_EQ((*j)["charts"], m.vertices);
+    EXPECT_EQ((*j)["generator_vertices"], g.vertices);
+    EXPECT_EQ((*j)["generator_faces"], g.faces);
+    EXPECT_EQ((*j)["generator_edges"], g.edges);
+    EXPECT_EQ((*j)["genus"], g.genus);
+    EXPECT_EQ((*j)["boundary_loops"], g.boundaryLoops);
+    EXPECT_EQ((*j)["levels"], levels);
+    if (k > 0) {
+      EXPECT_EQ((*j)["k"], k);
+      EXPECT_EQ((*j)["degree"], k + 1);
+      EXPECT_EQ((*j)["grid"], k + 3);
+    } else {
+      EXPECT_EQ((*j)["k"], "inf");
+      EXPECT_EQ((*j)["degree"], 5);
+      EXPECT_EQ((*j)["grid"], 6);
+    }
+  }
+  (void)t;
+  // Every manifold vertex is counted once in the valence histograms; valences sum to 4 * quads.
+  long counted = 0, incidences = 0, boundaryVertices = 0;
+  for (const char* key : {"valences", "boundary_valences"})
+    for (const auto& [valence, count] : info[key].items()) {
+      counted += count.get<long>();
+      incidences += std::stol(valence) * count.get<long>();
+      if (std::string(key) == "boundary_valences") boundaryVertices += count.get<long>();
+    }
+  EXPECT_EQ(counted, m.vertices);
+  EXPECT_EQ(incidences, 4 * m.quads);
+  EXPECT_EQ(boundaryVertices > 0, g.boundaryLoops > 0);
+
+  EXPECT_LE(info["partition_of_unity_max_error"].get<double>(), 1e-13);
+  const int orders = (k > 0 ? k : 4) + 1;
+  ASSERT_EQ(info["continuity_jumps"].size(), static_cast<std::size_t>(orders));
+  for (int j = 0; j < orders; ++j) EXPECT_LT(info["continuity_jumps"][j].get<double>(), 1e-8) << "order " << j;
+  EXPECT_GT(info["continuity_edge_points"].get<long>(), 0);
+  EXPECT_GT(info["bbox_diagonal_mm"].get<double>(), 5.0);
+  EXPECT_LT(info["bbox_diagonal_mm"].get<double>(), 100.0);
+
+  const long N = resolution;
+  EXPECT_EQ(tess["resolution"], N);
+  EXPECT_EQ(tess["quads"], m.quads);
+  EXPECT_EQ(tess["faces"], 2 * N * N * m.quads);
+  EXPECT_EQ(tess["vertices"], m.vertices + m.edges * (N - 1) + m.quads * (N - 1) * (N - 1));
+}
+
+TEST_F(CliTest, Genus2SurfaceTessellateInspect) {
+  const std::string gen = kGenerators + "genus2.obj";
+  const MeshCounts g = objCounts(gen);
+  EXPECT_EQ(g.genus, 2);
+  EXPECT_EQ(g.boundaryLoops, 0);
+  const json s = carpusJson("surface " + quote(gen) + " -o g2.surface");
+  ASSERT_TRUE(fs::exists(dir_ / "g2.surface"));
+  const json tess = carpusJson("tessellate g2.surface -o g2.ply --resolution 4");
+  ASSERT_TRUE(fs::exists(dir_ / "g2.ply"));
+  const json info = carpusJson("inspect g2.surface");
+  checkPipeline(*this, s, tess, info, g, 1, 2, 4);
+  EXPECT_EQ(info["genus"], 2);
+  EXPECT_EQ(tess["scalars"], json({"mean_curvature", "gaussian_curvature"}));
+  const std::string ply = readText(dir_ / "g2.ply");
+  EXPECT_NE(ply.find("property double mean_curvature"), std::string::npos);
+  EXPECT_NE(ply.find("property double gaussian_curvature"), std::string::npos);
+}
+
+TEST_F(CliTest, TubeWithBoundarySurfaceTessellateInspect) {
+  const std::string gen = kGenerators + "tube.obj";
+  const MeshCounts g = objCounts(gen);
+  EXPECT_EQ(g.genus, 0);
+  EXPECT_EQ(g.boundaryLoops, 1);
+  const json s = carpusJson("surface " + quote(gen) + " -o tube.surface");
+  const json tess = carpusJson("tessellate tube.surface -o tube.vtk -r 3");
+  const json info = carpusJson("inspect tube.surface --samples 20000");
+  checkPipeline(*this, s, tess, info, g, 1, 2, 3);
+  EXPECT_GT(info["boundary_valences"].size(), 0u);
+  const std::string vtk = readText(dir_ / "tube.vtk");
+  EXPECT_NE(vtk.find("SCALARS mean_curvature"), std::string::npos);
+}
+
+TEST_F(CliTest, TwoLevelsAndOtherContinuities) {
+  const std::string gen = kGenerators + "tube.obj";
+  const MeshCounts g = objCounts(gen);
+  {
+    const json s = carpusJson("surface " + quote(gen) + " -o l2.surface --levels 2 --k 3");
+    const json tess = carpusJson("tessellate l2.surface -o l2.stl -r 2");
+    EXPECT_EQ(tess["scalars"].size(), 0u);  // STL has no per-vertex data
+    const json info = carpusJson("inspect l2.surface --samples 20000");
+    checkPipeline(*this, s, tess, info, g, 2, 3, 2);
+    EXPECT_EQ(info["quads"], 4 * g.faceDegreeSum);
+  }
+  {
+    const json s = carpusJson("surface " + quote(gen) + " -o inf.surface --k inf");
+    const json tess = carpusJson("tessellate inf.surface -o inf.obj -r 1");
+    const json info = carpusJson("inspect inf.surface");
+    checkPipeline(*this, s, tess, info, g, 1, 0, 1);
+  }
+}
+
+TEST_F(CliTest, EveryBundledGeneratorLoads) {
+  const std::map<std::string, int> genus = {
+      {"cube", 0}, {"genus1", 1}, {"genus2", 2}, {"tube", 0}, {"octahedron", 0}};
+  for (const auto& [name, expected] : genus) {
+    const MeshCounts g = objCounts(kGenerators + name + ".obj");
+    EXPECT_EQ(g.genus, expected) << name;
+    const json s = carpusJson("surface " + quote(kGenerators + name + ".obj") + " -o " + name + ".surface");
+    EXPECT_EQ(s["genus"], expected) << name;
+    EXPECT_EQ(s["quads"], g.faceDegreeSum) << name;
+    EXPECT_EQ(s["boundary_loops"], name == "tube" ? 1 : 0) << name;
+  }
+}
+
+TEST_F(CliTest, RepeatedVertexInAFaceIsRejected) {
+  writeFile("repeated.obj",
+            "v 0 0 0\nv 10 0 0\nv 0 10 0\nv 0 0 10\n"
+            "f 1 3 3 2\nf 1 2 4\nf 2 3 4\nf 3 1 4\n");
+  const CliRun r = carpus("surface repeated.obj -o out.surface");
+  expectFailure(r, 1, {"repeated.obj", "repeated vertex"});
+  EXPECT_FALSE(fs::exists(dir_ / "out.surface"));
+}
+
+TEST_F(CliTest, MissingInputFiles) {
+  expectFailure(carpus("surface no-such-file.obj -o out.surface"), 1, {"no-such-file.obj"});
+  expectFailure(carpus("tessellate no-such.surface -o out.ply"), 1, {"no-such.surface"});
+  expectFailure(carpus("inspect no-such.surface"), 1, {"no-such.surface"});
+  EXPECT_TRUE(files().empty());
+}
+
+TEST_F(CliTest, BadOptionValuesAreUsageErrors) {
+  const std::string gen = quote(kGenerators + "cube.obj");
+  expectFailure(carpus("surface " + gen + " -o out.surface --k 0"), 2, {"--k", "0"});
+  expectFailure(carpus("surface " + gen + " -o out.surface --k fast"), 2, {"--k"});
+  expectFailure(carpus("surface " + gen + " -o out.surface --levels 0"), 2, {"--levels"});
+  expectFailure(carpus("surface " + gen + " -o out.surface --k 3 --degree 3"), 2, {"--degree"});
+  expectFailure(carpus("surface " + gen), 2, {"--output"});
+  expectFailure(carpus("surface"), 2, {"generator"});
+  expectFailure(carpus("tessellate x.surface -o out.off"), 2, {".off"});
+  expectFailure(carpus("frobnicate"), 2, {"frobnicate"});
+  expectFailure(carpus(""), 2, {"command"});
+  expectFailure(carpus("inspect --no-such-option x.surface"), 2, {"--no-such-option"});
+  EXPECT_TRUE(files().empty());
+}
+
+TEST_F(CliTest, UnwritableOutputLeavesNoFile) {
+  const std::string gen = quote(kGenerators + "cube.obj");
+  expectFailure(carpus("surface " + gen + " -o missing-folder/out.surface"), 1, {"missing-folder"});
+  EXPECT_FALSE(fs::exists(dir_ / "missing-folder"));
+  writeFile("plain-file", "not a folder\n");
+  expectFailure(carpus("surface " + gen + " -o plain-file/out.surface"), 1, {"plain-file"});
+  ASSERT_EQ(carpus("surface " + gen + " -o cube.surface").code, 0);
+  expectFailure(carpus("tessellate cube.surface -o missing-folder/out.ply"), 1, {"missing-folder"});
+  expectFailure(carpus("demo -o plain-file/demo"), 1, {"plain-file"});
+  // Only the inputs remain: no output, no temporary file.
+  std::vector<std::string> names = files();
+  std::sort(names.begin(), names.end());
+  EXPECT_EQ(names, (std::vector<std::string>{"cube.surface", "plain-file"}));
+}
+
+TEST_F(CliTest, HelpForEveryCommand) {
+  for (const std::string& cmd : {"", "surface ", "tessellate ", "inspect ", "demo "}) {
+    const CliRun r = carpus(cmd + "--help");
+    EXPECT_EQ(r.code, 0) << cmd;
+    EXPECT_NE(r.out.find("Usage: carpus"), std::string::npos) << cmd << r.out;
+    EXPECT_TRUE(r.err.empty()) << r.err;
+  }
+  const CliRun r = carpus("--help");
+  for (const char* name : {"surface", "tessellate", "inspect", "demo"})
+    EXPECT_NE(r.out.find(name), std::string::npos) << name;
+}
+
+TEST_F(CliTest, DemoWritesItsOutputs) {
+  const CliRun r = carpus("demo -o demo-out");
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.out.find("carpus demo"), std::string::npos);
+  for (const char* name : {"surface.surface", "tessellation.ply", "tessellation.vtk", "summary.json"})
+    EXPECT_TRUE(fs::is_regular_file(dir_ / "demo-out" / name)) << name;
+  const json summary = json::parse(readText(dir_ / "demo-out" / "summary.json"));
+  EXPECT_EQ(summary["genus"], 2);
+  EXPECT_LE(summary["partition_of_unity_max_error"].get<double>(), 1e-13);
+  for (const auto& jump : summary["continuity_jumps"]) EXPECT_LT(jump.get<double>(), 1e-8);
+  // The demo's surface file is a valid input of the other commands.
+  const json info = carpusJson("inspect demo-out/surface.surface --samples 1000");
+  EXPECT_EQ(info["quads"], summary["quads"]);
+}
+
+}  // namespace
