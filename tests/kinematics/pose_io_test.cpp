@@ -91,7 +91,9 @@ void expectSameSeries(const ck::PoseSeries& a, const ck::PoseSeries& b, double t
   for (const std::string& bone : a.boneNames())
     for (const std::string& pos : a.positionNames()) {
       ASSERT_EQ(a.hasStoredPose(bone, pos), b.hasStoredPose(bone, pos));
-      if (a.hasStoredPose(bone, pos)) EXPECT_TRUE(a.pose(bone, pos).isApprox(b.pose(bone, pos), tol, tol)) << bone << pos;
+      if (a.hasStoredPose(bone, pos)) {
+        EXPECT_TRUE(a.pose(bone, pos).isApprox(b.pose(bone, pos), tol, tol)) << bone << pos;
+      }
     }
 }
 
