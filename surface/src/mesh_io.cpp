@@ -953,7 +953,7 @@ class VtkReader {
         if (section == Section::PointData && nPoints_ >= 0 && attrCount != nPoints_)
           failLineOf(lineStart_, "POINT_DATA ", attrCount, " does not match POINTS ", nPoints_);
       } else if (kw == "field") {
-        skipField(tok);
+        readField(tok, section == Section::PointData ? attrCount : -1);
       } else if (kw == "metadata") {
         skipMetadata();
       } else if (section != Section::Geometry) {
@@ -1252,7 +1252,7 @@ class VtkReader {
 
   void readAttribute(const std::string& kw, const std::vector<std::string_view>& tok, long long n, bool pointData) {
     const std::size_t at = lineStart_;
-    const std::string name = tok.size() > 1 ? std::string(tok[1]) : std::string();
+    const std::string name = tok.size() > 1 ? percentDecoded(tok[1]) : std::string();
     const std::string what = detail::concat(tok[0], " ", name);
     if (kw == "scalars") {
       const VtkType t = typeArg(tok, 2);
@@ -1304,7 +1304,24 @@ class VtkReader {
     }
   }
 
-  void skipField(const std::vector<std::string_view>& tok) {
+  /// VTK writes names with %XX escapes (e.g. "dist%20mm").
+  static std::string percentDecoded(std::string_view s) {
+    std::string r;
+    for (std::size_t i = 0; i < s.size(); ++i) {
+      auto hex = [](char c) { return std::isxdigit(static_cast<unsigned char>(c)) != 0; };
+      if (s[i] == '%' && i + 2 < s.size() && hex(s[i + 1]) && hex(s[i + 2])) {
+        r += static_cast<char>(std::stoi(std::string(s.substr(i + 1, 2)), nullptr, 16));
+        i += 2;
+      } else {
+        r += s[i];
+      }
+    }
+    return r;
+  }
+
+  /// FIELD data: arrays are skipped, except that in POINT_DATA (pointCount >= 0) numeric arrays with
+  /// one component per point become VertexScalars (VTK stores non-active point arrays this way).
+  void readField(const std::vector<std::string_view>& tok, long long pointCount) {
     const long long arrays = countArg(tok, 2, "the number of arrays");
     std::vector<std::string_view> t;
     for (long long i = 0; i < arrays; ++i) {
@@ -1315,7 +1332,16 @@ class VtkReader {
       const long long tuples = countArg(t, 2, "the number of tuples");
       if (iequals(t[3], "string") || iequals(t[3], "utf8_string") || iequals(t[3], "variant"))
         failLineOf(lineStart_, "FIELD array ", shown(t[0]), " has type ", t[3], ", which carpus cannot skip");
-      readValues(comps * tuples, typeArg(t, 3), detail::concat("FIELD array ", t[0]), nullptr, nullptr);
+      const VtkType type = typeArg(t, 3);
+      const bool keep = pointCount >= 0 && comps == 1 && tuples == pointCount && opt_.readVertexData &&
+                        type != VtkType::Bit;
+      std::vector<double> values;
+      readValues(comps * tuples, type, detail::concat("FIELD array ", t[0]), keep ? &values : nullptr, nullptr);
+      if (keep) {
+        VertexScalar sc{percentDecoded(t[0]), Eigen::VectorXd(tuples)};
+        for (long long k = 0; k < tuples; ++k) sc.values(k) = values[static_cast<std::size_t>(k)];
+        scalars_.push_back(std::move(sc));
+      }
       std::size_t peek = pos_;
       while (peek < d_.size() && isSpace(d_[peek])) ++peek;
       if (istartsWith(d_.substr(peek), "METADATA")) {

@@ -75,14 +75,27 @@ void putBinary(std::string& out, T v, bool bigEndian) {
   out.append(b, sizeof(T));
 }
 
-/// Names usable as one word in PLY/VTK headers: whitespace and control characters become '_',
-/// empty names "scalar_<k>", duplicates and reserved names get a "_<k>" suffix.
-std::vector<std::string> arrayNames(const PolygonMesh& mesh, std::set<std::string> taken) {
+/// Names usable as one word in PLY/VTK headers: for PLY whitespace and control characters become
+/// '_'; for VTK they (and '%') become %XX escapes, as VTK itself writes and decodes them. Empty names
+/// become "scalar_<k>", duplicates and reserved names get a "_<n>" suffix.
+std::vector<std::string> arrayNames(const PolygonMesh& mesh, std::set<std::string> taken, bool percentEncode) {
   std::vector<std::string> names;
   for (std::size_t k = 0; k < mesh.scalars.size(); ++k) {
-    std::string n = mesh.scalars[k].name;
-    for (char& c : n)
-      if (std::isspace(static_cast<unsigned char>(c)) || !std::isprint(static_cast<unsigned char>(c))) c = '_';
+    std::string n;
+    for (const char c : mesh.scalars[k].name) {
+      const unsigned char u = static_cast<unsigned char>(c);
+      const bool plain = u > 32 && u < 127 && (c != '%' || !percentEncode);
+      if (plain) {
+        n += c;
+      } else if (percentEncode) {
+        const char* digits = "0123456789ABCDEF";
+        n += '%';
+        n += digits[u >> 4];
+        n += digits[u & 15];
+      } else {
+        n += '_';
+      }
+    }
     if (n.empty()) n = "scalar_" + std::to_string(k);
     std::string unique = n;
     for (int i = 1; taken.count(unique); ++i) unique = n + "_" + std::to_string(i);
@@ -97,7 +110,7 @@ std::vector<std::string> arrayNames(const PolygonMesh& mesh, std::set<std::strin
 std::string encodePly(const PolygonMesh& mesh, bool binary) {
   const Eigen::Index nv = mesh.vertices.rows();
   const bool normals = mesh.normals.rows() == nv && nv > 0;
-  const auto names = arrayNames(mesh, {"x", "y", "z", "nx", "ny", "nz"});
+  const auto names = arrayNames(mesh, {"x", "y", "z", "nx", "ny", "nz"}, false);
   bool bigFaces = false;
   for (const auto& f : mesh.faces) bigFaces = bigFaces || f.size() > 255;
   std::string out = "ply\nformat ";
@@ -208,7 +221,7 @@ std::string encodeStl(const PolygonMesh& mesh, const std::string& path) {
 std::string encodeVtk(const PolygonMesh& mesh, bool binary) {
   const Eigen::Index nv = mesh.vertices.rows();
   const bool normals = mesh.normals.rows() == nv && nv > 0;
-  const auto names = arrayNames(mesh, {"Normals"});
+  const auto names = arrayNames(mesh, {"Normals"}, true);
   std::string out = "# vtk DataFile Version 4.2\ncarpus mesh\n";
   out += binary ? "BINARY\n" : "ASCII\n";
   out += "DATASET POLYDATA\nPOINTS " + std::to_string(nv) + " double\n";

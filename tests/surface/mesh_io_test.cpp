@@ -25,6 +25,11 @@
 #include "carpus/surface/error.h"
 #include "carpus/surface/mesh_io.h"
 
+#ifdef CARPUS_HAVE_OPENMESH  // OpenMesh 9 as an independent reader of OBJ, OFF, PLY and STL
+#include <OpenMesh/Core/IO/MeshIO.hh>
+#include <OpenMesh/Core/Mesh/PolyMesh_ArrayKernelT.hh>
+#endif
+
 namespace fs = std::filesystem;
 using carpus::PolygonMesh;
 
@@ -245,12 +250,15 @@ namespace {
 /// The pyramid as PLY: properties z, x, y (float or double) plus a uchar property and an extra
 /// element before the faces; face lists with the given count/index types.
 std::string plyPyramid(const std::string& format, bool useDouble, const std::string& countType,
-                       const std::string& indexType) {
-  std::string h = "ply\nformat " + format + " 1.0\ncomment made by a test\nobj_info nothing\n";
+                       const std::string& indexType, bool extras = true) {
+  std::string h = "ply\nformat " + format + " 1.0\ncomment made by a test\n";
+  if (extras) h += "obj_info nothing\n";
   const std::string ft = useDouble ? "double" : "float";
   h += "element vertex 5\nproperty " + ft + " z\nproperty uchar red\nproperty " + ft + " x\nproperty " + ft + " y\n";
-  h += "element edge 2\nproperty int vertex1\nproperty list uchar int loop\n";
-  h += "element face 5\nproperty uchar flags\nproperty list " + countType + " " + indexType + " vertex_indices\n";
+  if (extras) h += "element edge 2\nproperty int vertex1\nproperty list uchar int loop\n";
+  h += "element face 5\n";
+  if (extras) h += "property uchar flags\n";
+  h += "property list " + countType + " " + indexType + " vertex_indices\n";
   h += "end_header\n";
   Bytes b;
   b.str(h);
@@ -280,7 +288,7 @@ std::string plyPyramid(const std::string& format, bool useDouble, const std::str
     num(kPyr[i][1], ft);
     if (ascii) b.str("\n");
   }
-  for (int e = 0; e < 2; ++e) {
+  for (int e = 0; e < 2 && extras; ++e) {
     num(e, "int");
     num(2, "uchar");
     num(0, "int");
@@ -288,7 +296,7 @@ std::string plyPyramid(const std::string& format, bool useDouble, const std::str
     if (ascii) b.str("\n");
   }
   for (const auto& f : kPyrFaces) {
-    num(7, "uchar");
+    if (extras) num(7, "uchar");
     num(static_cast<double>(f.size()), countType);
     for (int v : f) num(v, indexType);
     if (ascii) b.str("\n");
@@ -535,12 +543,42 @@ TEST(MeshIoVtk, ReadsBinaryClassicAndVersion5) {
         SCOPED_TRACE(std::string(v5 ? "5.1" : "4.2") + (dbl ? " double" : " float") + (i64 ? " int64" : " int32"));
         const PolygonMesh m = carpus::readMesh(dir.write("b.vtk", binaryVtkPyramid(v5, dbl, i64)));
         expectPyramid(m);
-        ASSERT_EQ(m.scalars.size(), 1u);
+        ASSERT_EQ(m.scalars.size(), 2u);  // SCALARS height, and FIELD array A (1 component per point)
         EXPECT_EQ(m.scalars[0].name, "height");
         EXPECT_EQ(m.scalars[0].values(4), 1.0);
+        EXPECT_EQ(m.scalars[1].name, "A");
+        EXPECT_TRUE(m.scalars[1].values == Eigen::VectorXd::LinSpaced(5, 'a', 'e'));
         ASSERT_EQ(m.normals.rows(), 5);
         EXPECT_EQ(m.normals(3, 2), 1.0);
       }
+}
+
+// Two files written by VTK 9.1's vtkPolyDataWriter (default 5.1 ASCII) from a vtkSphereSource with
+// 3x3 resolution, a point array "dist mm" (stored as FIELD data), cell and field data; the second
+// after vtkStripper. The expected triangles of the strips are those of vtkTriangleFilter.
+TEST(MeshIoVtk, ReadsFilesWrittenByVtk9) {
+  const std::string head =
+      "# vtk DataFile Version 5.1\nvtk output\nASCII\nDATASET POLYDATA\nFIELD FieldData 1\nTime 1 1 float\n1.5 \n"
+      "POINTS 5 float\n0 0 0.5 0 0 -0.5 0.5 0 3.06162e-17 \n-0.25 0.433013 3.06162e-17 -0.25 -0.433013 3.06162e-17 \n";
+  const std::string pointData =
+      "POINT_DATA 5\nNORMALS Normals float\n0 0 1 0 0 -1 1 0 6.12323e-17 \n-0.5 0.866025 6.12323e-17 -0.5 -0.866025 6.12323e-17 \n"
+      "FIELD FieldData 1\ndist%20mm 1 5 double\n0 0.5 1 1.5 2 \n";
+  const std::string polygons =
+      "POLYGONS 7 18\nOFFSETS vtktypeint64\n0 3 6 9 12 15 18 \nCONNECTIVITY vtktypeint64\n2 3 0 3 4 0 4 2 0 \n2 1 3 3 1 4 4 1 2 \n\n"
+      "CELL_DATA 6\nFIELD FieldData 1\ncellid 1 6 int\n0 1 2 3 4 5 \n";
+  const std::string strips =
+      "TRIANGLE_STRIPS 3 10\nOFFSETS vtktypeint64\n0 7 10 \nCONNECTIVITY vtktypeint64\n0 2 3 1 4 2 0 3 4 \n0 \n";
+  const PolygonMesh m = carpus::parseMesh(head + polygons + pointData, "sphere.vtk");
+  ASSERT_EQ(m.nVertices(), 5);
+  expectVertex(m, 3, -0.25, 0.433013, 3.06162e-17);
+  EXPECT_EQ(m.faces, (Faces{{2, 3, 0}, {3, 4, 0}, {4, 2, 0}, {2, 1, 3}, {3, 1, 4}, {4, 1, 2}}));
+  ASSERT_EQ(m.normals.rows(), 5);
+  EXPECT_EQ(m.normals(3, 1), 0.866025);
+  ASSERT_EQ(m.scalars.size(), 1u);
+  EXPECT_EQ(m.scalars[0].name, "dist mm");
+  EXPECT_TRUE(m.scalars[0].values == Eigen::VectorXd::LinSpaced(5, 0, 2));
+  const PolygonMesh t = carpus::parseMesh(head + strips + pointData, "strips.vtk");
+  EXPECT_EQ(t.faces, (Faces{{0, 2, 3}, {3, 2, 1}, {3, 1, 4}, {4, 1, 2}, {4, 2, 0}, {3, 4, 0}}));
 }
 
 TEST(MeshIoVtk, Errors) {
@@ -770,7 +808,8 @@ TEST(MeshIoWrite, RoundTripsExactlyThroughEveryDoubleWriter) {
     }
     ASSERT_EQ(r.scalars.size(), 2u);
     EXPECT_EQ(r.scalars[0].name, "distance_mm");
-    EXPECT_EQ(r.scalars[1].name, "curvature_mean");  // whitespace cannot be in a PLY/VTK name
+    // PLY names are single words; VTK escapes the space as %20 (as VTK does) and reads it back
+    EXPECT_EQ(r.scalars[1].name, c.name.find(".ply") != std::string::npos ? "curvature_mean" : "curvature mean");
     EXPECT_TRUE(r.scalars[0].values == m.scalars[0].values);
     EXPECT_TRUE(r.scalars[1].values == m.scalars[1].values);
   }
@@ -785,7 +824,7 @@ TEST(MeshIoWrite, FileHeadersAreWhatParaViewAndSlicerRead) {
   std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
   EXPECT_EQ(text.rfind("# vtk DataFile Version 4.2\ncarpus mesh\nASCII\nDATASET POLYDATA\nPOINTS 5 double\n", 0), 0u);
   EXPECT_HAS(text, "\nPOLYGONS 3 13\n4 0 1 2 3\n3 0 3 4\n3 1 4 2\nPOINT_DATA 5\nSCALARS distance_mm double 1\nLOOKUP_TABLE default\n");
-  EXPECT_HAS(text, "\nSCALARS curvature_mean double 1\nLOOKUP_TABLE default\n");
+  EXPECT_HAS(text, "\nSCALARS curvature%20mean double 1\nLOOKUP_TABLE default\n");
   EXPECT_HAS(text, "\nNORMALS Normals double\n");
   carpus::writeMesh(dir.file("h.ply"), m);
   std::ifstream pin(dir.file("h.ply"), std::ios::binary);
@@ -1000,6 +1039,73 @@ TEST(MeshIoRealData, ManskeCarpalMeshesLoadWithTheirCountsAndRoundTrip) {
     }
   }
 }
+
+// ================================================================================================
+// Cross-check with an independent reader (OpenMesh), when the test build links it
+
+#ifdef CARPUS_HAVE_OPENMESH
+namespace {
+struct OmTraits : OpenMesh::DefaultTraits {
+  typedef OpenMesh::Vec3d Point;
+  typedef OpenMesh::Vec3d Normal;
+};
+using OmMesh = OpenMesh::PolyMesh_ArrayKernelT<OmTraits>;
+
+/// Faces equal up to a rotation of each face's vertex list (OpenMesh may start a face elsewhere).
+bool sameFace(std::vector<int> a, const std::vector<int>& b) {
+  if (a.size() != b.size()) return false;
+  for (std::size_t r = 0; r < a.size(); ++r) {
+    if (a == b) return true;
+    std::rotate(a.begin(), a.begin() + 1, a.end());
+  }
+  return false;
+}
+
+void expectOpenMeshAgrees(const std::string& path, const PolygonMesh& ours, double tolerance) {
+  SCOPED_TRACE(path);
+  OmMesh om;
+  OpenMesh::IO::Options options;
+  ASSERT_TRUE(OpenMesh::IO::read_mesh(om, path, options)) << "OpenMesh cannot read " << path;
+  ASSERT_EQ(static_cast<int>(om.n_vertices()), ours.nVertices());
+  ASSERT_EQ(static_cast<int>(om.n_faces()), ours.nFaces());
+  for (const auto vh : om.vertices()) {
+    const auto p = om.point(vh);
+    for (int k = 0; k < 3; ++k)
+      EXPECT_NEAR(p[static_cast<std::size_t>(k)], ours.vertices(vh.idx(), k), tolerance) << "vertex " << vh.idx();
+  }
+  for (const auto fh : om.faces()) {
+    std::vector<int> f;
+    for (const auto vh : om.fv_range(fh)) f.push_back(vh.idx());
+    EXPECT_TRUE(sameFace(f, ours.faces[static_cast<std::size_t>(fh.idx())])) << "face " << fh.idx();
+  }
+}
+}  // namespace
+
+TEST(MeshIoOpenMesh, IndependentReaderAgreesWithOurReadersAndWriters) {
+  TempDir dir;
+  // files written by hand in each encoding
+  std::vector<std::string> paths = {
+      dir.write("hand.obj", "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 0.5 0.5 1\nf 1 4 3 2\nf 1/1 2/2 5/1\nf 2//1 3//1 5//1\nf 3 4 5\nf -2 -5 -1\n"),
+      dir.write("hand.off", "OFF\n5 5 0\n0 0 0\n1 0 0\n1 1 0\n0 1 0\n0.5 0.5 1\n4 0 3 2 1\n3 0 1 4\n3 1 2 4\n3 2 3 4\n3 3 0 4\n"),
+      dir.write("ascii.ply", plyPyramid("ascii", false, "uchar", "int", false)),
+      dir.write("le.ply", plyPyramid("binary_little_endian", true, "uchar", "int", false)),
+      dir.write("be.ply", plyPyramid("binary_big_endian", false, "int", "int", false)),
+      dir.write("hand.stl", binaryStl({{0, 0, 0, 1, 0, 0, 1, 1, 0}, {0, 0, 0, 1, 1, 0, 0, 1, 0}, {1, 1, 0, 1, 0, 0, 0.25f, 0.5f, 3}})),
+      dir.write("ascii.stl", "solid s\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 1 0 0\nvertex 1 1 0\nendloop\nendfacet\n"
+                             "facet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 1 1 0\nvertex 0 1 0\nendloop\nendfacet\nendsolid s\n")};
+  for (const auto& p : paths) expectOpenMeshAgrees(p, carpus::readMesh(p), 1e-12);
+  // files written by carpus
+  const PolygonMesh m = testMesh();
+  carpus::MeshWriteOptions ascii;
+  ascii.ply = carpus::PlyEncoding::Ascii;
+  carpus::writeMesh(dir.file("w.ply"), m);
+  carpus::writeMesh(dir.file("wa.ply"), m, ascii);
+  carpus::writeMesh(dir.file("w.obj"), m);
+  for (const std::string n : {"w.ply", "wa.ply", "w.obj"}) expectOpenMeshAgrees(dir.file(n), m, 1e-9 * 1e10);
+  carpus::writeMesh(dir.file("w.stl"), m);
+  expectOpenMeshAgrees(dir.file("w.stl"), carpus::readMesh(dir.file("w.stl")), 0.0);
+}
+#endif
 
 // ================================================================================================
 // AtomicFile
