@@ -1071,11 +1071,12 @@ class VtkReader {
     const std::size_t left = d_.size() - pos_;
     if (binary_) {
       const std::size_t sz = vtkSize(t);
+      const bool tooMany = t != VtkType::Bit && static_cast<std::size_t>(count) > left / sz;  // no overflow
       const std::size_t bytes = t == VtkType::Bit ? static_cast<std::size_t>((count + 7) / 8)
-                                                  : static_cast<std::size_t>(count) * sz;
-      if (bytes > left)
-        src_.failByte(d_.size(), "file ends inside ", what, " (expected ", count, " ", vtkTypeWord(t), ", ",
-                      bytes, " bytes from byte ", pos_, ")");
+                                                  : tooMany ? 0 : static_cast<std::size_t>(count) * sz;
+      if (tooMany || bytes > left)
+        src_.failByte(d_.size(), "file ends inside ", what, " (expected ", count, " ", vtkTypeWord(t),
+                      " from byte ", pos_, ", only ", left, " bytes follow)");
       if (t == VtkType::Bit) {
         if (outD || outI) src_.failByte(pos_, "bit arrays are not supported for ", what);
         pos_ += bytes;
@@ -1271,8 +1272,8 @@ class VtkReader {
       }
     } else if (kw == "color_scalars") {
       const long long m = countArg(tok, 2, "the number of components");
-      readValues(n * std::min<long long>(m, 64), binary_ ? VtkType::UInt8 : VtkType::Float32, what, nullptr, nullptr);
-      if (m > 64) failLineOf(at, "COLOR_SCALARS with ", m, " components");
+      if (m < 1 || m > 4) failLineOf(at, "COLOR_SCALARS needs 1 to 4 components, found ", m);
+      readValues(n * m, binary_ ? VtkType::UInt8 : VtkType::Float32, what, nullptr, nullptr);
     } else if (kw == "lookup_table") {
       const long long size = countArg(tok, 2, "the table size");
       readValues(4 * size, binary_ ? VtkType::UInt8 : VtkType::Float32, what, nullptr, nullptr);
@@ -1612,6 +1613,7 @@ std::string readWholeFile(const std::string& path) {
     CARPUS_THROW_INPUT(path, ": cannot open file: ", std::strerror(err));
   }
   if (S_ISDIR(st.st_mode)) CARPUS_THROW_INPUT(path, ": is a directory, not a file");
+  if (!S_ISREG(st.st_mode) && !S_ISFIFO(st.st_mode)) CARPUS_THROW_INPUT(path, ": is not a regular file");
   errno = 0;
   std::ifstream in(path, std::ios::binary);
   if (!in) {

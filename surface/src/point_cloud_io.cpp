@@ -96,6 +96,7 @@ std::string readWholeFile(const std::string& path) {
     CARPUS_THROW_INPUT(path, ": cannot open file: ", std::strerror(err));
   }
   if (S_ISDIR(st.st_mode)) CARPUS_THROW_INPUT(path, ": is a directory, not a file");
+  if (!S_ISREG(st.st_mode) && !S_ISFIFO(st.st_mode)) CARPUS_THROW_INPUT(path, ": is not a regular file");
   errno = 0;
   std::ifstream in(path, std::ios::binary);
   if (!in) {

@@ -612,11 +612,16 @@ TEST(MeshIoVtk, Errors) {
   Bytes pts;
   for (int i = 0; i < 7; ++i) pts.be(1.0f);
   EXPECT_HAS(parseError(bhead + pts.s, "x.vtk"),
-             "x.vtk: byte " + std::to_string(bhead.size() + 28) + ": file ends inside POINTS (expected 12 floats, 48 bytes from byte " +
-                 std::to_string(bhead.size()) + ")");
+             "x.vtk: byte " + std::to_string(bhead.size() + 28) + ": file ends inside POINTS (expected 12 floats from byte " +
+                 std::to_string(bhead.size()) + ", only 28 bytes follow)");
   Bytes nanPts;
   for (int i = 0; i < 12; ++i) nanPts.be(i == 7 ? std::numeric_limits<float>::infinity() : 1.0f);
   EXPECT_HAS(parseError(bhead + nanPts.s + "\n", "x.vtk"), "x.vtk: byte " + std::to_string(bhead.size() + 24) + ": vertex 2 has a non-finite coordinate");
+  // binary: a FIELD array whose size overflows 64 bits when multiplied out
+  EXPECT_HAS(parseError(bhead + nanPts.s.substr(0, 0) + Bytes().be(1.0f).be(1.0f).be(1.0f).be(1.0f).be(1.0f).be(1.0f).be(1.0f).be(1.0f).be(1.0f).be(1.0f).be(1.0f).be(1.0f).s +
+                            "\nFIELD f 1\nbig 2147483647 2147483647 double\n",
+                        "x.vtk"),
+             "file ends inside FIELD array big (expected 4611686014132420609 doubles");
   // binary: huge connectivity count
   EXPECT_HAS(parseError(bhead + pts.s + Bytes().be(1.0f).be(1.0f).be(1.0f).be(1.0f).be(1.0f).s + "\nPOLYGONS 2 2000000000\nOFFSETS vtktypeint64\n" +
                             Bytes().be<std::int64_t>(0).be<std::int64_t>(2000000000).s + "\nCONNECTIVITY vtktypeint64\n",
@@ -689,6 +694,10 @@ TEST(MeshIoRead, FileErrorsAndExtensions) {
   EXPECT_HAS(readError(dir.file("noext")), "noext: unknown mesh file extension ''");
   fs::create_directories(dir.path() / "folder.obj");
   EXPECT_HAS(readError(dir.file("folder.obj")), "folder.obj: is a directory, not a file");
+  if (fs::exists("/dev/zero")) {  // a device would never end: refused
+    fs::create_symlink("/dev/zero", dir.path() / "zero.stl");
+    EXPECT_HAS(readError(dir.file("zero.stl")), "zero.stl: is not a regular file");
+  }
   EXPECT_TRUE(carpus::isMeshFileExtension("A.WRL"));
   EXPECT_FALSE(carpus::isMeshFileExtension("a.obj.gz"));
   if (::geteuid() != 0) {  // root reads any file
