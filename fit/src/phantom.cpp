@@ -2,11 +2,14 @@
 // See docs/phantom.md for the formulas.
 #include "carpus/fit/phantom.h"
 
+#include <Eigen/Eigenvalues>
 #include <Eigen/LU>
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <mutex>
 #include <random>
+#include <unordered_map>
 
 namespace carpus::fit {
 
@@ -361,6 +364,9 @@ struct PhantomShape::Impl {
   Eigen::AlignedBox3d box;
   double cut = -std::numeric_limits<double>::infinity();
   std::vector<PhantomLandmark> landmarks;
+  // Surface seeds for the global closest-point search (built on first use).
+  mutable std::once_flag seedsOnce;
+  mutable Eigen::MatrixX3d seeds;
 
   double eval(const Eigen::Vector3d& x, Eigen::Vector3d& grad) const {
     const Eigen::Vector3d p = x.cwiseQuotient(D);
@@ -438,34 +444,39 @@ struct ClosestResult {
   bool converged = false;
 };
 
-/// Closest point to x on {F = 0} in N dimensions: feasible Lagrange-Newton (finite-difference
-/// Hessian of the analytic gradient), each iterate re-projected onto F = 0, with a tangential
-/// fixed-point step as fallback. Converged when the tangential residual is below 1e-12 mm.
+/// Closest point to x on {F = 0} in N dimensions, from the feasible start foot(start): Newton on the
+/// zero set in tangent coordinates with the Hessian of the Lagrangian, I + lambda Hess F (Hess F by
+/// central differences of the analytic gradient), eigenvalues taken by absolute value (>= 0.1) so
+/// every step descends; each trial point is re-projected onto F = 0 and accepted when the distance
+/// does not grow. Converged when the tangential residual x-y (minus its normal part) is < 1e-12 mm.
 template <int N, typename FG>
-ClosestResult<N> closestOnZeroSet(const FG& fg, const Eigen::Matrix<double, N, 1>& x, double maxStep) {
+ClosestResult<N> closestOnZeroSet(const FG& fg, const Eigen::Matrix<double, N, 1>& x,
+                                  const Eigen::Matrix<double, N, 1>& start, double maxStep) {
   using Vec = Eigen::Matrix<double, N, 1>;
-  using Mat = Eigen::Matrix<double, N + 1, N + 1>;
+  using Tan = Eigen::Matrix<double, N, N - 1>;
+  using Red = Eigen::Matrix<double, N - 1, N - 1>;
   ClosestResult<N> res;
-  res.y = x;
+  res.y = start;
   if (!gradientFoot<N>(fg, res.y, maxStep)) return res;
   Vec& y = res.y;
-  auto tangentialResidual = [&](const Vec& yy, double& lambda, Vec& g) {
+  // Tangential residual e = (y - x) + lambda grad F with e . grad F = 0.
+  auto residual = [&](const Vec& yy, Vec& g, double& lambda) {
     fg(yy, g);
     const Vec r = yy - x;
     lambda = -r.dot(g) / g.squaredNorm();
     return Vec(r + lambda * g);
   };
-  for (int it = 0; it < 60; ++it) {
+  auto tolerance = [&](double dist) { return 1e-13 * (1.0 + dist); };
+  Vec g;
+  double lambda;
+  Vec e = residual(y, g, lambda);
+  for (int it = 0; it < 100; ++it) {
     res.iterations = it + 1;
-    double lambda;
-    Vec g;
-    const Vec e = tangentialResidual(y, lambda, g);
     const double dist = (y - x).norm();
-    if (e.norm() <= 1e-12 * (1.0 + dist) * 0.1 + 1e-13) {
+    if (e.norm() <= tolerance(dist)) {
       res.converged = true;
       return res;
     }
-    // Hessian by central differences of the analytic gradient.
     Eigen::Matrix<double, N, N> H;
     const double eps = 1e-5;
     for (int i = 0; i < N; ++i) {
@@ -476,53 +487,53 @@ ClosestResult<N> closestOnZeroSet(const FG& fg, const Eigen::Matrix<double, N, 1
       fg(ym, gm);
       H.col(i) = (gp - gm) / (2 * eps);
     }
-    H = 0.5 * (H + H.transpose()).eval();
-    Mat K = Mat::Zero();
-    K.template topLeftCorner<N, N>() = Eigen::Matrix<double, N, N>::Identity() + lambda * H;
-    K.template topRightCorner<N, 1>() = g;
-    K.template bottomLeftCorner<1, N>() = g.transpose();
-    Eigen::Matrix<double, N + 1, 1> rhs;
-    rhs.template head<N>() = -e;
-    rhs(N) = 0;  // y is feasible
-    const Eigen::FullPivLU<Mat> lu(K);
+    const Eigen::Matrix<double, N, N> A =
+        Eigen::Matrix<double, N, N>::Identity() + lambda * 0.5 * (H + H.transpose());
+    const Vec n = g.normalized();
+    Tan T;
+    if constexpr (N == 3) {
+      T.col(0) = n.unitOrthogonal();
+      T.col(1) = n.cross(Vec(T.col(0)));
+    } else {
+      T.col(0) = Vec(-n(1), n(0));
+    }
+    const Red Hr = T.transpose() * A * T;
+    const Eigen::Matrix<double, N - 1, 1> b = -(T.transpose() * e);
+    const Eigen::SelfAdjointEigenSolver<Red> eig(Hr);
+    Eigen::Matrix<double, N - 1, 1> coeff = eig.eigenvectors().transpose() * b;
+    for (int i = 0; i < N - 1; ++i) coeff(i) /= std::max(std::abs(eig.eigenvalues()(i)), 0.1);
+    Vec step = T * (eig.eigenvectors() * coeff);
+    if (!step.allFinite()) step = -e;
+    const double len = step.norm();
+    if (len > maxStep) step *= maxStep / len;
     bool accepted = false;
-    if (lu.isInvertible()) {
-      const Eigen::Matrix<double, N + 1, 1> sol = lu.solve(rhs);
-      Vec step = sol.template head<N>();
-      if (step.allFinite()) {
-        const double len = step.norm();
-        if (len > maxStep) step *= maxStep / len;
-        Vec yt = y + step;
-        if (gradientFoot<N>(fg, yt, maxStep) && (yt - x).norm() <= dist + 1e-13 * (1.0 + dist)) {
-          const bool tiny = (yt - y).norm() < 1e-15 * (1.0 + y.norm());
-          y = yt;
-          accepted = true;
-          if (tiny) {
-            res.converged = e.norm() < 1e-9;
-            return res;
-          }
+    double tau = 1.0;
+    for (int h = 0; h < 50 && !accepted; ++h, tau *= 0.5) {
+      Vec yt = y + tau * step;
+      if (!gradientFoot<N>(fg, yt, maxStep)) continue;
+      const double dt = (yt - x).norm();
+      Vec gt;
+      double lt;
+      const Vec et = residual(yt, gt, lt);
+      if (dt < dist || (dt <= dist + 1e-12 * (1.0 + dist) && et.norm() < e.norm())) {
+        const bool tiny = (yt - y).norm() <= 1e-15 * (1.0 + y.norm());
+        y = yt;
+        g = gt;
+        lambda = lt;
+        e = et;
+        accepted = true;
+        if (tiny) {
+          res.converged = e.norm() <= 1e-9 * (1.0 + dt);
+          return res;
         }
       }
     }
-    if (!accepted) {
-      // Tangential fixed-point step, halved until the distance decreases.
-      double tau = 1.0;
-      for (int h = 0; h < 40 && !accepted; ++h, tau *= 0.5) {
-        Vec yt = y - tau * e;
-        if (gradientFoot<N>(fg, yt, maxStep) && (yt - x).norm() < dist) {
-          y = yt;
-          accepted = true;
-        }
-      }
-      if (!accepted) {  // no descent direction left: a (numerical) minimum
-        res.converged = e.norm() < 1e-9;
-        return res;
-      }
+    if (!accepted) {  // no descent left: a numerical minimum
+      res.converged = e.norm() <= 1e-9 * (1.0 + dist);
+      return res;
     }
   }
-  double lambda;
-  Vec g;
-  res.converged = tangentialResidual(y, lambda, g).norm() < 1e-9;
+  res.converged = e.norm() <= 1e-9 * (1.0 + (y - x).norm());
   return res;
 }
 
@@ -580,37 +591,98 @@ Eigen::Vector3d PhantomShape::projectInPlane(const Eigen::Vector3d& x,
 }
 
 TruthProjection PhantomShape::projectToTruth(const Eigen::Vector3d& x) const {
+  const Impl& I = *impl_;
+  // Seeds: vertices of a 0.8 mm truth mesh, one per occupied 1 mm cell (any surface point is within
+  // ~2.5 mm of a seed).
+  std::call_once(I.seedsOnce, [&] {
+    const PolygonMesh M = truthMesh(*this, 0.8);
+    std::unordered_map<std::int64_t, int> cell;
+    std::vector<int> keep;
+    for (int v = 0; v < M.nVertices(); ++v) {
+      const Eigen::Vector3d c = (M.vertices.row(v).transpose() - I.box.min()).array().floor();
+      const std::int64_t key = (static_cast<std::int64_t>(c.x()) * 4096 + static_cast<std::int64_t>(c.y())) * 4096 +
+                               static_cast<std::int64_t>(c.z());
+      if (cell.emplace(key, v).second) keep.push_back(v);
+    }
+    I.seeds.resize(static_cast<Eigen::Index>(keep.size()), 3);
+    for (std::size_t i = 0; i < keep.size(); ++i) I.seeds.row(static_cast<Eigen::Index>(i)) = M.vertices.row(keep[i]);
+  });
+  constexpr double kSeedGap = 2.5;  // mm, bound on the distance from a surface point to its nearest seed
+
   TruthProjection out;
-  const double maxStep = 0.25 * impl_->box.diagonal().norm();
-  auto fg = [&](const Eigen::Vector3d& p, Eigen::Vector3d& g) { return impl_->eval(p, g); };
-  const double fx = impl_->eval(x);
-  const ClosestResult<3> r = closestOnZeroSet<3>(fg, x, maxStep);
-  Eigen::Vector3d y = r.y;
-  bool converged = r.converged;
-  out.iterations = r.iterations;
-  if (impl_->def.open && y.z() < impl_->cut) {
-    // The foot fell below the cut: closest point on the boundary curve {F = 0, z = cut}.
-    const double zc = impl_->cut;
-    auto fg2 = [&](const Eigen::Vector2d& st, Eigen::Vector2d& g) {
-      Eigen::Vector3d g3;
-      const double f = impl_->eval(Eigen::Vector3d(st(0), st(1), zc), g3);
-      g = g3.head<2>();
-      return f;
-    };
-    const ClosestResult<2> r2 = closestOnZeroSet<2>(fg2, Eigen::Vector2d(x.x(), x.y()), maxStep);
-    y = Eigen::Vector3d(r2.y(0), r2.y(1), zc);
-    converged = r2.converged;
-    out.iterations += r2.iterations;
-    out.onBoundary = true;
+  const double maxStep = 0.25 * I.box.diagonal().norm();
+  auto fg = [&](const Eigen::Vector3d& p, Eigen::Vector3d& g) { return I.eval(p, g); };
+  const double fx = I.eval(x);
+  int iterations = 0;
+  // A candidate foot; for the open shape a foot below the cut is replaced by the closest point on
+  // the boundary curve {F = 0, z = cut} (computed once).
+  struct Candidate {
+    Eigen::Vector3d y;
+    bool converged = false, onBoundary = false;
+  };
+  std::optional<Candidate> boundary;
+  auto candidate = [&](const ClosestResult<3>& r) {
+    iterations += r.iterations;
+    if (!(I.def.open && r.y.z() < I.cut)) return Candidate{r.y, r.converged, false};
+    if (!boundary) {
+      const double zc = I.cut;
+      auto fg2 = [&](const Eigen::Vector2d& st, Eigen::Vector2d& g) {
+        Eigen::Vector3d g3;
+        const double f = I.eval(Eigen::Vector3d(st(0), st(1), zc), g3);
+        g = g3.head<2>();
+        return f;
+      };
+      const Eigen::Vector2d xp(x.x(), x.y());
+      const ClosestResult<2> r2 = closestOnZeroSet<2>(fg2, xp, xp, maxStep);
+      iterations += r2.iterations;
+      boundary = Candidate{Eigen::Vector3d(r2.y(0), r2.y(1), zc), r2.converged, true};
+    }
+    return *boundary;
+  };
+  // Local solve from the gradient foot, then from every seed that could be closer and lies in
+  // another basin (more than 3 mm from the feet found so far); the closest converged foot wins.
+  const ClosestResult<3> first = closestOnZeroSet<3>(fg, x, x, maxStep);
+  Candidate best = candidate(first);
+  double bestDist = (best.y - x).norm();
+  const Eigen::VectorXd d2 = (I.seeds.rowwise() - x.transpose()).rowwise().squaredNorm();
+  const double reach = std::sqrt(d2.minCoeff()) + kSeedGap;
+  std::vector<Eigen::Vector3d> feet{first.y, best.y};
+  for (int round = 0; round < 6; ++round) {
+    Eigen::Index pick = -1;
+    double pickD = 1e300;
+    for (Eigen::Index i = 0; i < I.seeds.rows(); ++i) {
+      if (d2(i) > reach * reach || d2(i) >= pickD) continue;
+      const Eigen::Vector3d sd = I.seeds.row(i).transpose();
+      bool far = true;
+      for (const auto& f : feet) far = far && (sd - f).squaredNorm() > 9.0;
+      if (far) {
+        pick = i;
+        pickD = d2(i);
+      }
+    }
+    if (pick < 0) break;
+    const Eigen::Vector3d start = I.seeds.row(pick).transpose();
+    const ClosestResult<3> r = closestOnZeroSet<3>(fg, x, start, maxStep);
+    const Candidate c = candidate(r);
+    feet.push_back(start);
+    feet.push_back(r.y);
+    const double d = (c.y - x).norm();
+    if (d < bestDist - 1e-12 || (!best.converged && c.converged && d <= bestDist + 1e-12)) {
+      best = c;
+      bestDist = d;
+    }
   }
+  const Eigen::Vector3d y = best.y;
+  const bool converged = best.converged;
+  out.onBoundary = best.onBoundary;
   Eigen::Vector3d g;
-  impl_->eval(y, g);
+  I.eval(y, g);
   out.point = y;
   out.normal = g.normalized();
+  out.iterations = iterations;
   const double d = (x - y).norm();
   out.signedDistance = fx < 0 ? -d : (fx > 0 ? d : 0.0);
-  if (fx == 0) out.signedDistance = 0;
-  out.status = (converged && std::abs(impl_->eval(y)) < 1e-10) ? Status::Success : Status::NoConvergence;
+  out.status = (converged && std::abs(I.eval(y)) < 1e-10) ? Status::Success : Status::NoConvergence;
   return out;
 }
 

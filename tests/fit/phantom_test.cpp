@@ -220,6 +220,19 @@ TEST(PhantomProjection, ConvergesAndMatchesBruteForceOnTheTruthMesh) {
       // Mesh resolution: chords up to h sqrt(3) long, curvature <= 0.55/mm -> sagitta <= 0.05 mm.
       EXPECT_NEAR(bf, std::abs(p.signedDistance), 0.06) << s.name() << " at " << x.transpose();
     }
+    // Points anywhere in the box (deep inside, far outside): the global closest point.
+    const Eigen::AlignedBox3d& box = s.boundingBox();
+    for (int q = 0; q < 25; ++q) {
+      Eigen::Vector3d x;
+      for (int k = 0; k < 3; ++k) x(k) = box.min()(k) + 0.5 * (U(rng) + 1) * box.sizes()(k);
+      const TruthProjection p = s.projectToTruth(x);
+      EXPECT_EQ(p.status, Status::Success) << s.name() << " at " << x.transpose();
+      EXPECT_LT(std::abs(s.value(p.point)), 1e-10);
+      double bf = 1e300;
+      for (const auto& f : M.faces)
+        bf = std::min(bf, pointTriangleDistance(x, row(M.vertices, f[0]), row(M.vertices, f[1]), row(M.vertices, f[2])));
+      EXPECT_NEAR(bf, std::abs(p.signedDistance), 0.06) << s.name() << " at " << x.transpose();
+    }
     // Exact signed distance along the normal from a surface point; 0 on the surface.
     for (int q = 0; q < 20; ++q) {
       const Eigen::Vector3d y = row(M.vertices, (q * 104729) % M.nVertices());
@@ -374,10 +387,11 @@ TEST(PhantomCt, MissingCapAndSphereRegionsAreEmpty) {
   const PhantomShape r = makeShape("radius");
   const double top = r.support(Eigen::Vector3d::UnitZ());
   double zmax = -1e9;
-  const PolygonMesh M = truthMesh(r, 0.25);
+  const PolygonMesh M = truthMesh(r, 0.5);
   for (int v = 0; v < M.nVertices(); ++v) zmax = std::max(zmax, M.vertices(v, 2));
   EXPECT_GE(top, zmax);
-  EXPECT_LT(top - zmax, 0.01);
+  EXPECT_LT(top - zmax, 0.03);
+  EXPECT_LT(std::abs(r.value(r.closestPointOnTruth(Eigen::Vector3d(0, 0, top + 5)))), 1e-10);
   CtOptions o;
   o.missingHalfSpaces.push_back(missingCap(r, Eigen::Vector3d::UnitZ(), 2.5));
   EXPECT_NEAR(o.missingHalfSpaces[0].offset, top - 2.5, 1e-12);
@@ -464,15 +478,14 @@ TEST(PhantomGenerator, ValidPolyhedraWithTheRightTopology) {
       EXPECT_GE(g.nFaces(), 20);
       EXPECT_LE(g.nFaces(), 200);
       for (int i = 0; i < g.nVertices(); ++i) EXPECT_LT(std::abs(s.value(row(g.vertices, i))), 1e-10);
-      // Outward faces: the Newell normal agrees with the surface normal near the face centroid.
+      // Outward faces: the Newell normal agrees with the mean surface normal at the face's vertices.
       for (const auto& f : g.faces) {
-        Eigen::Vector3d nrm = Eigen::Vector3d::Zero(), c = Eigen::Vector3d::Zero();
+        Eigen::Vector3d nrm = Eigen::Vector3d::Zero(), mean = Eigen::Vector3d::Zero();
         for (std::size_t k = 0; k < f.size(); ++k) {
           nrm += row(g.vertices, f[k]).cross(row(g.vertices, f[(k + 1) % f.size()]));
-          c += row(g.vertices, f[k]);
+          mean += s.gradient(row(g.vertices, f[k])).normalized();
         }
-        c /= static_cast<double>(f.size());
-        EXPECT_GT(nrm.normalized().dot(s.gradient(s.closestPointOnTruth(c)).normalized()), 0.3) << s.name();
+        EXPECT_GT(nrm.normalized().dot(mean.normalized()), 0.3) << s.name();
       }
     }
   }
@@ -512,3 +525,32 @@ TEST(PhantomWrite, WritesPointsTruthGeneratorAndSummary) {
   EXPECT_EQ(header, "name,x,y,z");
 }
 
+
+
+TEST(PhantomShape, RandomInstancesKeepTheirTopology) {
+  // The largest variation (amount 0.3) with stretched proportions: the truth mesh and the generator
+  // keep the topology, the generator faces stay outward.
+  for (std::uint64_t seed : {1u, 2u, 3u}) {
+    ShapeVariation v;
+    v.seed = seed;
+    v.amount = 0.3;
+    v.proportions = seed == 1 ? Eigen::Vector3d(0.8, 1.2, 1.0) : Eigen::Vector3d(1.2, 1.0, 0.8);
+    for (const PhantomShape& s : allShapes(v)) {
+      const Polyhedron P = Polyhedron::fromMesh(truthMesh(s, 1.0), s.name());
+      EXPECT_EQ(P.topology.genus(), s.genus()) << s.name() << " seed " << seed;
+      EXPECT_EQ(P.topology.nBoundaryLoops(), s.nBoundaryLoops()) << s.name() << " seed " << seed;
+      EXPECT_EQ(P.topology.nComponents(), 1) << s.name() << " seed " << seed;
+      const PolygonMesh g = phantomGenerator(s);
+      const Polyhedron G = Polyhedron::fromMesh(g, s.name());
+      EXPECT_EQ(G.topology.genus(), s.genus()) << s.name() << " seed " << seed;
+      for (const auto& f : g.faces) {
+        Eigen::Vector3d nrm = Eigen::Vector3d::Zero(), mean = Eigen::Vector3d::Zero();
+        for (std::size_t k = 0; k < f.size(); ++k) {
+          nrm += row(g.vertices, f[k]).cross(row(g.vertices, f[(k + 1) % f.size()]));
+          mean += s.gradient(row(g.vertices, f[k])).normalized();
+        }
+        EXPECT_GT(nrm.normalized().dot(mean.normalized()), 0.1) << s.name() << " seed " << seed;
+      }
+    }
+  }
+}

@@ -82,13 +82,16 @@ class PhantomShape {
   bool isInside(const Eigen::Vector3d& x) const;
 
   // --- projections
-  /// Exact closest point on the truth surface by a safeguarded Lagrange-Newton solve (double, to
-  /// 1e-12 mm), started from the gradient foot. Exact for points closer to the surface than its
-  /// local reach (every point within ~1 mm here); a far point gets a local closest point. For the
-  /// open shape the surface is z >= cutHeight(), and the foot may lie on the boundary curve.
+  /// Closest point on the truth surface, in double: Newton on the zero set (Hessian of the
+  /// Lagrangian, line search on the distance, every iterate re-projected onto F = 0) from the
+  /// gradient foot and from every surface seed (a 0.8 mm truth mesh, built on first use) that could
+  /// be closer and lies in another basin, so the result is the global closest point also for points
+  /// deep inside or far away. Converged when the tangential residual is < 1e-12 mm (then |F| ~ 1e-14).
+  /// For the open shape the surface is z >= cutHeight(); the foot may lie on the boundary curve.
+  /// Thread-safe.
   TruthProjection projectToTruth(const Eigen::Vector3d& x) const;
   Eigen::Vector3d closestPointOnTruth(const Eigen::Vector3d& x) const;
-  /// projectToTruth(x).signedDistance: accurate to ~1e-12 mm near the surface.
+  /// projectToTruth(x).signedDistance (sign of F(x)): accurate to ~1e-12 mm.
   double signedDistanceToTruth(const Eigen::Vector3d& x) const;
   /// Newton steps x <- x - F grad F / |grad F|^2 (damped) until |F| ~ 1e-14: a point of F = 0 near x,
   /// not the closest one. Throws InternalError if it cannot converge.
