@@ -45,7 +45,9 @@ function(carpus_add_library name)
     $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/${name}/include>
     $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>
     PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/${name}/src)
-  target_compile_options(carpus_${name} PRIVATE ${CARPUS_WARNINGS})
+  # Complex arithmetic without the C99 inf/nan recovery calls (__muldc3): our complex numbers are
+  # finite chart coordinates, and the recovery path costs more than the evaluation itself.
+  target_compile_options(carpus_${name} PRIVATE ${CARPUS_WARNINGS} $<$<CXX_COMPILER_ID:GNU>:-fcx-limited-range>)
   target_link_libraries(carpus_${name} PUBLIC ${ARG_PUBLIC_LINKS} PRIVATE ${ARG_PRIVATE_LINKS})
   install(TARGETS carpus_${name} EXPORT carpusTargets
     ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR} LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR})

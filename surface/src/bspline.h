@@ -25,6 +25,29 @@ struct BSplineBasis1D {
     double y = (std::clamp(u, -1.0, 1.0) + 1.0) / h;
     int span = std::min(nSpans - 1, std::max(0, static_cast<int>(std::floor(y))));
     const double x = y - span;
+    if (p == 3) {  // closed form of the uniform cubic basis
+      const double x2 = x * x, x3 = x2 * x, omx = 1.0 - x;
+      constexpr double sixth = 1.0 / 6.0;
+      N[0] = omx * omx * omx * sixth;
+      N[1] = (3 * x3 - 6 * x2 + 4) * sixth;
+      N[2] = (-3 * x3 + 3 * x2 + 3 * x + 1) * sixth;
+      N[3] = x3 * sixth;
+      if (dN) {
+        const double ih = 1.0 / h;
+        dN[0] = -0.5 * omx * omx * ih;
+        dN[1] = (1.5 * x2 - 2 * x) * ih;
+        dN[2] = (-1.5 * x2 + x + 0.5) * ih;
+        dN[3] = 0.5 * x2 * ih;
+      }
+      if (ddN) {
+        const double ih2 = 1.0 / (h * h);
+        ddN[0] = omx * ih2;
+        ddN[1] = (3 * x - 2) * ih2;
+        ddN[2] = (1 - 3 * x) * ih2;
+        ddN[3] = x * ih2;
+      }
+      return span;
+    }
     // table[d][a]: degree-d functions a = 0..d non-zero on the span, local coordinate x in [0, 1].
     double table[kMaxDegree + 1][kMaxDegree + 1];
     table[0][0] = 1.0;

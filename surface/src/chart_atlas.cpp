@@ -32,7 +32,32 @@ BlendFunction::BlendFunction(int k, double r0, double r1) : k_(k), r0_(r0), r1_(
     // h_k(x) = x^(k+1) sum_j C(k+j, j) (1-x)^j; store C(k+j, j).
     smoothstep_.resize(k + 1);
     for (int j = 0; j <= k; ++j) smoothstep_[j] = binomial(k + j, j);
+    if (k <= 6) {
+      // h_k(x) = x^(k+1) sum_j C(k+j, j) (1 - x)^j expanded: (1-x)^j = sum_i C(j, i) (-x)^i.
+      horner_.assign(2 * k + 2, 0.0);
+      for (int j = 0; j <= k; ++j)
+        for (int i = 0; i <= j; ++i)
+          horner_[k + 1 + i] += smoothstep_[j] * binomial(j, i) * ((i % 2) ? -1.0 : 1.0);
+    }
   }
+}
+
+double BlendFunction::slowValue(double x) const {
+  if (k_ != kSmoothInfinity) {
+    // h(u) = u^(k+1) sum_j C(k+j, j) (1-u)^j at the nearer end (b = 1 - h(x) = h(1 - x)).
+    const double u = x < 0.5 ? x : 1.0 - x;
+    double sum = 0, vj = 1, uk1 = u;
+    for (int j = 0; j <= k_; ++j) {
+      sum += smoothstep_[j] * vj;
+      vj *= 1.0 - u;
+    }
+    for (int i = 0; i < k_; ++i) uk1 *= u;
+    return x < 0.5 ? 1.0 - uk1 * sum : uk1 * sum;
+  }
+  const double g = 2.0 * (1.0 / std::sqrt(1.0 - x) - 1.0 / std::sqrt(x));
+  if (g > 700) return 0.0;
+  if (g < -700) return 1.0;
+  return 1.0 / (1.0 + std::exp(g));
 }
 
 double BlendFunction::evaluate(double r, double* d1, double* d2) const {
@@ -40,27 +65,26 @@ double BlendFunction::evaluate(double r, double* d1, double* d2) const {
   if (d2) *d2 = 0;
   if (r <= r0_) return 1.0;
   if (r >= r1_) return 0.0;
+  if (!d1 && !d2) return value(r);
   const double width = r1_ - r0_;
   const double x = (r - r0_) / width;
   if (k_ != kSmoothInfinity) {
     // b = 1 - h(x); h'(x) = c x^k (1-x)^k with c = (2k+1) C(2k, k).
     const double y = 1.0 - x;
-    double sum = 0, yj = 1;
-    for (int j = 0; j <= k_; ++j) {
-      sum += smoothstep_[j] * yj;
-      yj *= y;
+    double xk = 1, yk = 1;
+    for (int i = 0; i < k_; ++i) {
+      xk *= x;
+      yk *= y;
     }
-    const double xk = std::pow(x, k_), yk = std::pow(y, k_);
-    const double h = xk * x * sum;
     if (d1 || d2) {
       const double c = (2 * k_ + 1) * binomial(2 * k_, k_);
       if (d1) *d1 = -c * xk * yk / width;
       if (d2) {
-        const double hk = k_ == 1 ? 1.0 : std::pow(x * y, k_ - 1);
+        const double hk = (x * y == 0) ? (k_ == 1 ? 1.0 : 0.0) : xk * yk / (x * y);
         *d2 = -c * k_ * hk * (1.0 - 2.0 * x) / (width * width);
       }
     }
-    return 1.0 - h;
+    return value(r);
   }
   // C^inf: b = 1 / (1 + exp(g)), g = 2 (1/sqrt(1-x) - 1/sqrt(x)).
   const double g = 2.0 * (1.0 / std::sqrt(1.0 - x) - 1.0 / std::sqrt(x));
@@ -80,12 +104,12 @@ double BlendFunction::evaluate(double r, double* d1, double* d2) const {
   return b;
 }
 
-Complex CornerMap::chartCoordinate(Complex z) const {
-  if (exponent == 1.0) return rotation * z;
-  const double r = std::abs(z);
-  if (r == 0.0) return Complex(0, 0);
+Complex CornerMap::chartCoordinatePower(Complex z) const {
+  const double r2 = abs2(z);
+  if (r2 == 0.0) return Complex(0, 0);
   const double theta = std::atan2(z.imag(), z.real());
-  return rotation * std::polar(std::pow(r, exponent), exponent * theta);
+  const double mag = std::exp(0.5 * exponent * std::log(r2));
+  return rotation * Complex(mag * std::cos(exponent * theta), mag * std::sin(exponent * theta));
 }
 
 ChartAtlas::ChartAtlas(const PolyhedronTopology& T, const BlendFunction& blend) : blend_(blend) {
@@ -127,7 +151,7 @@ SurfacePoint ChartAtlas::fromChart(int v, Complex w) const {
   const ChartInfo& info = charts_[v];
   const int n = info.valence;
   double arg = std::atan2(w.imag(), w.real());
-  const double r = std::abs(w);
+  const double r = absFast(w);
   int j;
   if (info.boundary) {
     if (arg < 0) arg = (arg < -0.5 * kPi) ? kPi : 0.0;  // below the boundary: clamp onto it
@@ -151,7 +175,7 @@ bool ChartAtlas::transition(int v, Complex w, int u, Complex* wu) const {
   for (int k = 0; k < 4; ++k) {
     if (corner(p.quad, k).vertex != u) continue;
     *wu = toChart(p, k);
-    return std::abs(*wu) < 1.0;
+    return absFast(*wu) < 1.0;
   }
   return false;
 }
@@ -161,7 +185,9 @@ void ChartAtlas::partitionOfUnity(const SurfacePoint& p, double weights[4]) cons
   for (int k = 0; k < 4; ++k) {
     const CornerMap& c = corner(p.quad, k);
     const Complex z = c.cornerCoordinate(p.s, p.t);
-    weights[k] = std::abs(z) < c.supportRadiusZ ? blend_.evaluate(std::abs(c.chartCoordinate(z))) : 0.0;
+    weights[k] = abs2(z) < c.supportRadiusZ * c.supportRadiusZ
+                     ? blend_.evaluate(absFast((c.chartCoordinate(z))))
+                     : 0.0;
     sum += weights[k];
   }
   for (int k = 0; k < 4; ++k) weights[k] /= sum;

@@ -195,7 +195,7 @@ struct SurfaceQuery::Impl {
       Eigen::Vector3d Sn;
       for (int bt = 0; bt < 30; ++bt) {
         Complex wn = w0 + Complex(step[0], step[1]);
-        const double an = std::abs(wn);
+        const double an = absFast(wn);
         if (an > 0.97) wn *= 0.97 / an;
         pn = atlas.fromChart(v, wn);
         Sn = surface.position(pn);
@@ -561,7 +561,7 @@ RayHit SurfaceQuery::intersect(const Eigen::Vector3d& origin, const Eigen::Vecto
     Eigen::Vector2d sw(step[0], step[1]);
     if (sw.norm() > 0.5) sw *= 0.5 / sw.norm();
     Complex wn = w0 + Complex(sw[0], sw[1]);
-    if (std::abs(wn) > 0.97) wn *= 0.97 / std::abs(wn);
+    if (absFast(wn) > 0.97) wn *= 0.97 / absFast(wn);
     p = atlas.fromChart(v, wn);
     t += step[2];
   }

@@ -81,7 +81,7 @@ std::vector<Eigen::Vector3d> chartDerivatives(const ManifoldSurface& S, const Su
   for (int k = 0; k < 4; ++k) {
     const CornerMap& c = atlas.corner(p.quad, k);
     const Complex z0 = c.cornerCoordinate(p.s, p.t);
-    if (std::abs(z0) >= c.supportRadiusZ) continue;
+    if (absFast(z0) >= c.supportRadiusZ) continue;
     ComplexJet w;
     if (k == corner) {
       w = omega;

@@ -33,7 +33,7 @@ Holo cornerHolo(const CornerMap& c, double s, double t) {
     return h;
   }
   h.w = c.chartCoordinate(z);
-  if (std::abs(z) == 0.0) {  // chart centre: (s, t) is singular here; report zero derivatives
+  if (absFast(z) == 0.0) {  // chart centre: (s, t) is singular here; report zero derivatives
     h.d1 = h.d2 = Complex(0, 0);
     return h;
   }
@@ -154,7 +154,7 @@ std::shared_ptr<const SurfaceTopology> buildSurfaceTopology(const PolyhedronTopo
       const int q = info.quads[j];
       for (int r : sitesInQuad[q]) {
         const Complex w = topo->atlas.toChart(samples.sites[r], info.corners[j]);
-        if (std::abs(w) < fitRadius) rows.emplace_back(w, r);
+        if (absFast(w) < fitRadius) rows.emplace_back(w, r);
       }
     }
     // Columns: manifold vertices the samples depend on.
@@ -255,40 +255,66 @@ int ManifoldSurface::nearestCorner(const SurfacePoint& p) {
   return p.t < 0.5 ? 1 : 2;
 }
 
-Eigen::Vector3d ManifoldSurface::position(const SurfacePoint& p) const {
-  const ChartAtlas& atlas = topology_->atlas;
-  const int m = topology_->options.grid, deg = topology_->options.degree;
+namespace {
+
+// Tensor-product sum of one patch: sum_a sum_b Nu[a] Nv[b] G[(iu + a) m + iv + b] (row-major xyz).
+// P is the degree when known at compile time (fully unrolled), or -1.
+template <int P>
+inline void patchSum(const double* G, int m, int deg, int iu, int iv, const double* Nu, const double* Nv,
+                     double out[3]) {
+  const int d = P >= 0 ? P : deg;
+  double e0 = 0, e1 = 0, e2 = 0;
+  for (int a = 0; a <= d; ++a) {
+    const double* row = G + 3 * ((iu + a) * m + iv);
+    double r0 = 0, r1 = 0, r2 = 0;
+    for (int b = 0; b <= d; ++b) {
+      r0 += Nv[b] * row[3 * b];
+      r1 += Nv[b] * row[3 * b + 1];
+      r2 += Nv[b] * row[3 * b + 2];
+    }
+    e0 += Nu[a] * r0;
+    e1 += Nu[a] * r1;
+    e2 += Nu[a] * r2;
+  }
+  out[0] = e0;
+  out[1] = e1;
+  out[2] = e2;
+}
+
+template <int P>
+Eigen::Vector3d positionImpl(const SurfaceTopology& topo, const ControlPoints& CP, const SurfacePoint& p) {
+  const ChartAtlas& atlas = topo.atlas;
+  const int m = topo.options.grid, deg = topo.options.degree;
   const BSplineBasis1D basis(deg, m);
+  const BlendFunction& blend = atlas.blend();
+  const double r0 = blend.r0(), r1 = blend.r1();
   double Nu[kMaxDegree + 1], Nv[kMaxDegree + 1];
-  Eigen::Vector3d num = Eigen::Vector3d::Zero();
-  double den = 0;
+  double n0 = 0, n1 = 0, n2 = 0, den = 0;
   for (int k = 0; k < 4; ++k) {
     const CornerMap& c = atlas.corner(p.quad, k);
     const Complex z = c.cornerCoordinate(p.s, p.t);
-    if (std::norm(z) >= c.supportRadiusZ * c.supportRadiusZ) continue;
+    if (abs2(z) >= c.supportRadiusZ * c.supportRadiusZ) continue;
     const Complex w = c.chartCoordinate(z);
-    const double b = atlas.blend().evaluate(std::abs(w));
-    if (b == 0.0) continue;
+    const double r = absFast(w);
+    if (r >= r1) continue;
+    const double b = r <= r0 ? 1.0 : blend.value(r);
     const int iu = basis.evaluate(w.real(), Nu);
     const int iv = basis.evaluate(w.imag(), Nv);
-    const double* G = controlPoints_.data() + 3 * (static_cast<std::size_t>(c.vertex) * m * m);
-    double e0 = 0, e1 = 0, e2 = 0;
-    for (int a = 0; a <= deg; ++a) {
-      const double* row = G + 3 * ((iu + a) * m + iv);
-      double r0 = 0, r1 = 0, r2 = 0;
-      for (int bb = 0; bb <= deg; ++bb) {
-        r0 += Nv[bb] * row[3 * bb];
-        r1 += Nv[bb] * row[3 * bb + 1];
-        r2 += Nv[bb] * row[3 * bb + 2];
-      }
-      e0 += Nu[a] * r0;
-      e1 += Nu[a] * r1;
-      e2 += Nu[a] * r2;
-    }
-    num += b * Eigen::Vector3d(e0, e1, e2);
+    double e[3];
+    patchSum<P>(CP.data() + 3 * (static_cast<std::size_t>(c.vertex) * m * m), m, deg, iu, iv, Nu, Nv, e);
+    n0 += b * e[0];
+    n1 += b * e[1];
+    n2 += b * e[2];
     den += b;
   }
-  return num / den;
+  return Eigen::Vector3d(n0, n1, n2) / den;
+}
+
+}  // namespace
+
+Eigen::Vector3d ManifoldSurface::position(const SurfacePoint& p) const {
+  if (topology_->options.degree == 3) return positionImpl<3>(*topology_, controlPoints_, p);
+  return positionImpl<-1>(*topology_, controlPoints_, p);
 }
 
 namespace {
@@ -339,9 +365,9 @@ static SurfaceJet evaluateCore(const SurfaceTopology& topo, const ControlPoints&
   for (int k = 0; k < 4; ++k) {
     const CornerMap& c = atlas.corner(p.quad, k);
     const Complex z = c.cornerCoordinate(p.s, p.t);
-    if (std::norm(z) >= c.supportRadiusZ * c.supportRadiusZ) continue;
+    if (abs2(z) >= c.supportRadiusZ * c.supportRadiusZ) continue;
     Holo h = cornerHolo(c, p.s, p.t);
-    const double r = std::abs(h.w);
+    const double r = absFast((h.w));
     double b1 = 0, b2 = 0;
     const double b = atlas.blend().evaluate(r, order >= 1 ? &b1 : nullptr, order >= 2 ? &b2 : nullptr);
     if (b == 0.0) continue;
@@ -475,9 +501,9 @@ SparseWeights ManifoldSurface::controlPointWeights(const SurfacePoint& p) const 
     const Complex z = c.cornerCoordinate(p.s, p.t);
     bs[k] = 0;
     active[k] = 0;
-    if (std::norm(z) >= c.supportRadiusZ * c.supportRadiusZ) continue;
+    if (abs2(z) >= c.supportRadiusZ * c.supportRadiusZ) continue;
     ws[k] = c.chartCoordinate(z);
-    bs[k] = atlas.blend().evaluate(std::abs(ws[k]));
+    bs[k] = atlas.blend().evaluate(absFast((ws[k])));
     active[k] = bs[k] > 0;
     den += bs[k];
   }

@@ -342,3 +342,28 @@ TEST(ManifoldSurface, RejectsBadOptions) {
   o.levels = 0;
   EXPECT_THROW(ManifoldSurface::fromGenerator(poly(cubeMesh()), o), InvalidInput);
 }
+
+TEST(BlendFunction, ValuesDerivativesAndFlatEnds) {
+  for (int k : {1, 2, 3, 4, 6, 9, kSmoothInfinity}) {
+    const BlendFunction b(k, 0.4, 0.95);
+    EXPECT_EQ(b.value(0.1), 1.0);
+    EXPECT_EQ(b.value(0.97), 0.0);
+    double prev = 1.0;
+    for (int i = 1; i < 200; ++i) {
+      const double r = 0.4 + 0.55 * i / 200.0;
+      double d1, d2;
+      const double v = b.evaluate(r, &d1, &d2);
+      EXPECT_NEAR(b.value(r), v, 1e-14) << "k=" << k;
+      EXPECT_LE(v, prev + 1e-15);  // monotone decreasing
+      prev = v;
+      const double h = 1e-6;
+      EXPECT_NEAR(d1, (b.evaluate(r + h) - b.evaluate(r - h)) / (2 * h), 1e-6 * (1 + std::abs(d1)));
+      double a1, c1;
+      b.evaluate(r + h, &a1);
+      b.evaluate(r - h, &c1);
+      EXPECT_NEAR(d2, (a1 - c1) / (2 * h), 1e-4 * (1 + std::abs(d2))) << "k=" << k << " r=" << r;
+    }
+    // Symmetry of the smoothstep: b(r0 + x w) + b(r1 - x w) = 1.
+    EXPECT_NEAR(b.value(0.4 + 0.3 * 0.55) + b.value(0.95 - 0.3 * 0.55), 1.0, 1e-14);
+  }
+}

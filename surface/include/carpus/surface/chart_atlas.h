@@ -9,6 +9,7 @@
 // The chart's blend function is b(|w|): 1 for |w| <= r0, 0 for |w| >= r1, C^k (or C^inf) between.
 #pragma once
 
+#include <cmath>
 #include <complex>
 #include <limits>
 #include <vector>
@@ -19,6 +20,10 @@
 namespace carpus {
 
 using Complex = std::complex<double>;
+
+/// |z|^2 and |z| without libstdc++'s hypot-based std::norm / std::abs (hot paths).
+inline double abs2(Complex z) { return z.real() * z.real() + z.imag() * z.imag(); }
+inline double absFast(Complex z) { return std::sqrt(abs2(z)); }
 
 /// Continuity order for C^infinity blends.
 constexpr int kSmoothInfinity = std::numeric_limits<int>::max();
@@ -33,11 +38,28 @@ class BlendFunction {
   double r1() const { return r1_; }
   /// b(r), and b'(r), b''(r) when the pointers are non-null.
   double evaluate(double r, double* d1 = nullptr, double* d2 = nullptr) const;
+  /// b(r) only.
+  double value(double r) const {
+    if (r <= r0_) return 1.0;
+    if (r >= r1_) return 0.0;
+    const double x = (r - r0_) / (r1_ - r0_);
+    if (!horner_.empty()) {
+      // h_k in monomial form, evaluated at the nearer end: b = 1 - h(x) = h(1 - x) (symmetry), so
+      // the value is accurate relative to its size near both ends.
+      const double y = x < 0.5 ? x : 1.0 - x;
+      double v = horner_.back();
+      for (std::size_t i = horner_.size() - 1; i-- > 0;) v = v * y + horner_[i];
+      return x < 0.5 ? 1.0 - v : v;
+    }
+    return slowValue(x);
+  }
 
  private:
   int k_;
   double r0_, r1_;
-  std::vector<double> smoothstep_;  ///< coefficients of h_k(x) = sum c_i x^i (finite k)
+  std::vector<double> smoothstep_;  ///< C(k + j, j), j = 0..k (finite k)
+  std::vector<double> horner_;      ///< monomial coefficients of h_k(x) for k <= 6
+  double slowValue(double x) const;
 };
 
 /// The chart map of one quad corner: w = rotation * z^exponent, z = alpha * (s + i t) + beta.
@@ -50,9 +72,17 @@ struct CornerMap {
   Complex beta{0, 0};       ///< z at (s, t) = (0, 0)
   double supportRadiusZ = 1;  ///< |z| below which the blend is non-zero: r1^(1/exponent)
 
-  Complex cornerCoordinate(double s, double t) const { return alpha * Complex(s, t) + beta; }
+  Complex cornerCoordinate(double s, double t) const {
+    return Complex(alpha.real() * s - alpha.imag() * t + beta.real(), alpha.real() * t + alpha.imag() * s + beta.imag());
+  }
   /// w = phi(z) for z in the closed first quadrant.
-  Complex chartCoordinate(Complex z) const;
+  Complex chartCoordinate(Complex z) const {
+    if (exponent == 1.0)
+      return Complex(rotation.real() * z.real() - rotation.imag() * z.imag(),
+                     rotation.real() * z.imag() + rotation.imag() * z.real());
+    return chartCoordinatePower(z);
+  }
+  Complex chartCoordinatePower(Complex z) const;
 };
 
 /// Fan of one chart: the quads around its vertex in counter-clockwise order.

@@ -49,10 +49,11 @@ std::string concat(const Args&... args) {
 /// Throws carpus::InvalidInput with the streamed arguments as message.
 #define CARPUS_THROW_INPUT(...) throw ::carpus::InvalidInput(::carpus::detail::concat(__VA_ARGS__))
 
-/// Internal invariant: throws carpus::InternalError with file:line when the condition fails.
+/// Internal invariant: throws carpus::InternalError with file:line and the streamed message
+/// arguments (at least one) when `cond` fails.
 #define CARPUS_ASSERT(cond, ...)                                                                   \
   do {                                                                                             \
     if (!(cond))                                                                                   \
       throw ::carpus::InternalError(::carpus::detail::concat(__FILE__, ":", __LINE__, ": ", #cond, \
-                                                             " failed. ", ##__VA_ARGS__));         \
+                                                             " failed: ", __VA_ARGS__));           \
   } while (0)

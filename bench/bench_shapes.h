@@ -1,0 +1,3 @@
+// Shapes for benchmarks (shared with the tests' generators).
+#pragma once
+#include "../tests/surface/test_shapes.h"

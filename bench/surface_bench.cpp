@@ -1,0 +1,89 @@
+// Evaluation throughput of the manifold surface on a ~500-quad manifold polyhedron, single thread:
+// position only; position + first derivatives; + second derivatives. Setup is timed apart.
+#include <benchmark/benchmark.h>
+
+#include <random>
+
+#include "bench_shapes.h"
+#include "carpus/surface/manifold_surface.h"
+
+using namespace carpus;
+
+namespace {
+
+const ManifoldSurface& surface() {
+  // Ring of 8 voxels (genus 1, 32 faces) refined twice: 512 quads.
+  static const ManifoldSurface S = [] {
+    SurfaceOptions o;
+    o.levels = 2;
+    return ManifoldSurface::fromGenerator(test::poly(test::genus1Mesh()), o);
+  }();
+  return S;
+}
+
+const std::vector<SurfacePoint>& points() {
+  static const std::vector<SurfacePoint> P = test::randomPoints(surface().nQuads(), 1 << 16, 42);
+  return P;
+}
+
+void BM_BuildDefaultSurface(benchmark::State& state) {
+  SurfaceOptions o;
+  o.levels = 2;
+  const Polyhedron P = test::poly(test::genus1Mesh());
+  for (auto _ : state) benchmark::DoNotOptimize(ManifoldSurface::fromGenerator(P, o));
+  state.counters["quads"] = surface().nQuads();
+}
+
+void BM_Position(benchmark::State& state) {
+  const ManifoldSurface& S = surface();
+  const auto& P = points();
+  std::size_t i = 0;
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(S.position(P[i]));
+    i = (i + 1) & (P.size() - 1);
+  }
+  state.SetItemsProcessed(state.iterations());
+  state.counters["quads"] = S.nQuads();
+}
+
+void BM_PositionFirstDerivatives(benchmark::State& state) {
+  const ManifoldSurface& S = surface();
+  const auto& P = points();
+  std::size_t i = 0;
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(S.evaluate(P[i], 1));
+    i = (i + 1) & (P.size() - 1);
+  }
+  state.SetItemsProcessed(state.iterations());
+}
+
+void BM_PositionSecondDerivatives(benchmark::State& state) {
+  const ManifoldSurface& S = surface();
+  const auto& P = points();
+  std::size_t i = 0;
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(S.evaluate(P[i], 2));
+    i = (i + 1) & (P.size() - 1);
+  }
+  state.SetItemsProcessed(state.iterations());
+}
+
+void BM_ControlPointWeights(benchmark::State& state) {
+  const ManifoldSurface& S = surface();
+  const auto& P = points();
+  std::size_t i = 0;
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(S.controlPointWeights(P[i]));
+    i = (i + 1) & (P.size() - 1);
+  }
+  state.SetItemsProcessed(state.iterations());
+}
+
+}  // namespace
+
+BENCHMARK(BM_BuildDefaultSurface)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_Position);
+BENCHMARK(BM_PositionFirstDerivatives);
+BENCHMARK(BM_PositionSecondDerivatives);
+BENCHMARK(BM_ControlPointWeights);
+BENCHMARK_MAIN();
