@@ -287,8 +287,8 @@ ShapeDef torusShape(Params& P) {
 }
 
 ShapeDef radius(Params& P) {
-  const double sx = P("shaft_half_width", 9.0);
-  const double sy = P("shaft_half_depth", 7.5);
+  const double sx = P("shaft_half_width", 10.5);
+  const double sy = P("shaft_half_depth", 8.0);
   const double sz = P("shaft_half_length", 40.0);
   const double stop = P("shaft_top_z", 4.0);
   const double ex = P("epiphysis_half_width", 13.0);
