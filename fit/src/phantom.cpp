@@ -2,6 +2,8 @@
 // See docs/phantom.md for the formulas.
 #include "carpus/fit/phantom.h"
 
+#include <tbb/task_arena.h>
+
 #include <Eigen/Eigenvalues>
 #include <Eigen/LU>
 #include <algorithm>
@@ -594,7 +596,8 @@ TruthProjection PhantomShape::projectToTruth(const Eigen::Vector3d& x) const {
   const Impl& I = *impl_;
   // Seeds: vertices of a 0.8 mm truth mesh, one per occupied 1 mm cell (any surface point is within
   // ~2.5 mm of a seed).
-  std::call_once(I.seedsOnce, [&] {
+  // Isolated: the mesh's parallel loops must not pick up an outer task that would re-enter here.
+  std::call_once(I.seedsOnce, [&] { tbb::this_task_arena::isolate([&] {
     const PolygonMesh M = truthMesh(*this, 0.8);
     std::unordered_map<std::int64_t, int> cell;
     std::vector<int> keep;
@@ -606,7 +609,7 @@ TruthProjection PhantomShape::projectToTruth(const Eigen::Vector3d& x) const {
     }
     I.seeds.resize(static_cast<Eigen::Index>(keep.size()), 3);
     for (std::size_t i = 0; i < keep.size(); ++i) I.seeds.row(static_cast<Eigen::Index>(i)) = M.vertices.row(keep[i]);
-  });
+  }); });
   constexpr double kSeedGap = 2.5;  // mm, bound on the distance from a surface point to its nearest seed
 
   TruthProjection out;

@@ -132,7 +132,7 @@ PhantomShape makeShape(const std::string& name, const ShapeVariation& variation 
 /// spacing are nudged off the surface first, so no triangle is degenerate. spacing in [0.05, 5].
 PolygonMesh truthMesh(const PhantomShape& shape, double spacing = 0.25);
 
-/// Coarse generator polyhedron of the shape type (36-48 quads and triangles; the torus 32 quads):
+/// Coarse generator polyhedron of the shape type, all quads (36-48; the torus 32):
 /// rings of 8 vertices on the surface swept along the bone's axis, capped by 4 quads around a tip
 /// vertex; the torus a ring of 8 boxes; the radius a tube closed at its distal end, its proximal
 /// ring on the cut boundary. Genus 0 closed / genus 1 / one boundary loop; outward faces; every
