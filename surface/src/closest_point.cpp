@@ -146,28 +146,35 @@ struct SurfaceQuery::Impl {
   }
 
   // Damped Newton for min |S(p) - x|^2 in the chart of p's nearest corner, switching charts.
+  // Each iteration costs one second-order evaluation; the position is re-evaluated only when the
+  // step is large (to check descent), and the loop stops without another evaluation once the
+  // predicted move |J step| is below the tolerance (the next correction is then of its square).
   Refined refine(const Eigen::Vector3d& x, SurfacePoint p) const {
     const ChartAtlas& atlas = surface.atlas();
     Refined out;
-    Eigen::Vector3d Sp = surface.position(p);
-    double f = (Sp - x).squaredNorm();
     const double stepTol = options.tolerance * scale;
     double trust = 0.5;  // chart units
+    double f = std::numeric_limits<double>::infinity();
+    bool havePosition = false;
+    Eigen::Vector3d Sp;
     for (int it = 1; it <= options.maxIterations; ++it) {
       out.iterations = it;
       const int kb = ManifoldSurface::nearestCorner(p);
       const int v = atlas.corner(p.quad, kb).vertex;
       const Complex w0 = atlas.toChart(p, kb);
       const SurfaceJet J = surface.evaluateInChart(p, kb, 2);
+      Sp = J.position;
+      havePosition = true;
       const Eigen::Vector3d r = J.position - x;
-      const double rn = r.norm();
+      f = r.squaredNorm();
+      const double rn = std::sqrt(f);
       if (rn <= 1e-15 * scale) {  // on the surface
         out.converged = true;
         break;
       }
       const Eigen::Vector2d g(J.du.dot(r), J.dv.dot(r));
       const double tangent = std::max(std::abs(g[0]) / (J.du.norm() * rn), std::abs(g[1]) / (J.dv.norm() * rn));
-      if (tangent < 1e-13) {
+      if (tangent < 1e-14) {
         out.converged = true;
         break;
       }
@@ -175,13 +182,18 @@ struct SurfaceQuery::Impl {
       H << J.du.dot(J.du) + J.duu.dot(r), J.du.dot(J.dv) + J.duv.dot(r), J.du.dot(J.dv) + J.duv.dot(r),
           J.dv.dot(J.dv) + J.dvv.dot(r);
       Eigen::Vector2d step;
-      const double det = H.determinant();
-      if (det > 0 && H(0, 0) > 0) {
+      if (H.determinant() > 0 && H(0, 0) > 0) {
         step = -H.inverse() * g;
       } else {  // Gauss-Newton
         Eigen::Matrix2d JtJ;
         JtJ << J.du.dot(J.du), J.du.dot(J.dv), J.du.dot(J.dv), J.dv.dot(J.dv);
         step = -JtJ.ldlt().solve(g);
+      }
+      // On the open boundary (the real axis of a boundary chart) with the step pointing out of the
+      // surface: Newton along the boundary curve only.
+      if (atlas.chart(v).boundary && std::abs(w0.imag()) <= 1e-14 && w0.imag() + step[1] < 0) {
+        const double huu = H(0, 0) > 0 ? H(0, 0) : J.du.dot(J.du);
+        step = Eigen::Vector2d(-g[0] / huu, 0.0);
       }
       if (!step.allFinite()) break;
       double len = step.norm();
@@ -189,20 +201,38 @@ struct SurfaceQuery::Impl {
         step *= trust / len;
         len = trust;
       }
-      // Backtracking on |S - x|^2.
+      const double predicted = (J.du * step[0] + J.dv * step[1]).norm();
+      auto moveTo = [&](const Eigen::Vector2d& st) {
+        Complex wn = w0 + Complex(st[0], st[1]);
+        const double an = absFast(wn);
+        if (an > 0.97) wn *= 0.97 / an;
+        return atlas.fromChart(v, wn);
+      };
+      // The foot error left after this step is ~ curvature * predicted^2, and the distance error is
+      // second order in the foot error: stop after a step of 1e-6 of the surface size.
+      if (predicted <= 1e6 * stepTol && len < trust) {
+        // Quadratic convergence: take the step and stop; the final position is evaluated below.
+        p = moveTo(step);
+        havePosition = false;
+        out.converged = true;
+        break;
+      }
+      // Backtracking on |S - x|^2 (small Newton steps of a positive definite model are taken as they are).
       bool accepted = false;
       SurfacePoint pn;
       Eigen::Vector3d Sn;
+      if (len < 0.05 && H.determinant() > 0 && H(0, 0) > 0 && it > 1) {
+        p = moveTo(step);
+        havePosition = false;
+        trust = std::min(0.5, std::max(trust, 2 * len));
+        continue;
+      }
       for (int bt = 0; bt < 30; ++bt) {
-        Complex wn = w0 + Complex(step[0], step[1]);
-        const double an = absFast(wn);
-        if (an > 0.97) wn *= 0.97 / an;
-        pn = atlas.fromChart(v, wn);
+        pn = moveTo(step);
         Sn = surface.position(pn);
         const double fn = (Sn - x).squaredNorm();
         if (fn <= f * (1 + 1e-15) + 1e-300) {
           accepted = true;
-          f = fn;
           break;
         }
         step *= 0.5;
@@ -214,11 +244,16 @@ struct SurfaceQuery::Impl {
       const double moved = (Sn - Sp).norm();
       p = pn;
       Sp = Sn;
+      f = (Sn - x).squaredNorm();
       if (moved <= stepTol) {
         out.converged = true;
         break;
       }
       trust = std::min(0.5, std::max(trust, 2 * len));
+    }
+    if (!havePosition) {
+      Sp = surface.position(p);
+      f = (Sp - x).squaredNorm();
     }
     out.p = p;
     out.position = Sp;

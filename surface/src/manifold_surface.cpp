@@ -325,30 +325,47 @@ struct PatchValue {
 
 }  // namespace
 
-static PatchValue evaluatePatch(const ControlPoints& CP, int chart, int deg, int m, Complex w, int order) {
+template <int P>
+static PatchValue evaluatePatchT(const ControlPoints& CP, int chart, int deg, int m, Complex w, int order) {
+  const int d = P >= 0 ? P : deg;
   const BSplineBasis1D basis(deg, m);
-  double Nu[kMaxDegree + 1], Nv[kMaxDegree + 1], dNu[kMaxDegree + 1], dNv[kMaxDegree + 1],
-      ddNu[kMaxDegree + 1], ddNv[kMaxDegree + 1];
+  double Nu[kMaxDegree + 1], Nv[kMaxDegree + 1], dNu[kMaxDegree + 1] = {}, dNv[kMaxDegree + 1] = {},
+      ddNu[kMaxDegree + 1] = {}, ddNv[kMaxDegree + 1] = {};
   const int iu = basis.evaluate(w.real(), Nu, order >= 1 ? dNu : nullptr, order >= 2 ? ddNu : nullptr);
   const int iv = basis.evaluate(w.imag(), Nv, order >= 1 ? dNv : nullptr, order >= 2 ? ddNv : nullptr);
-  PatchValue P;
-  P.E.setZero(); P.Eu.setZero(); P.Ev.setZero(); P.Euu.setZero(); P.Euv.setZero(); P.Evv.setZero();
-  const int base = chart * m * m;
-  for (int a = 0; a <= deg; ++a)
-    for (int b = 0; b <= deg; ++b) {
-      const Eigen::Vector3d g = CP.row(base + (iu + a) * m + iv + b).transpose();
-      P.E += Nu[a] * Nv[b] * g;
-      if (order >= 1) {
-        P.Eu += dNu[a] * Nv[b] * g;
-        P.Ev += Nu[a] * dNv[b] * g;
+  double E[3] = {0, 0, 0}, Eu[3] = {0, 0, 0}, Ev[3] = {0, 0, 0}, Euu[3] = {0, 0, 0}, Euv[3] = {0, 0, 0},
+         Evv[3] = {0, 0, 0};
+  const double* G = CP.data() + 3 * (static_cast<std::size_t>(chart) * m * m);
+  for (int a = 0; a <= d; ++a) {
+    const double* row = G + 3 * ((iu + a) * m + iv);
+    for (int c = 0; c < 3; ++c) {
+      double r0 = 0, r1 = 0, r2 = 0;
+      for (int b = 0; b <= d; ++b) {
+        const double g = row[3 * b + c];
+        r0 += Nv[b] * g;
+        r1 += dNv[b] * g;
+        r2 += ddNv[b] * g;
       }
-      if (order >= 2) {
-        P.Euu += ddNu[a] * Nv[b] * g;
-        P.Euv += dNu[a] * dNv[b] * g;
-        P.Evv += Nu[a] * ddNv[b] * g;
-      }
+      E[c] += Nu[a] * r0;
+      Eu[c] += dNu[a] * r0;
+      Euu[c] += ddNu[a] * r0;
+      Ev[c] += Nu[a] * r1;
+      Euv[c] += dNu[a] * r1;
+      Evv[c] += Nu[a] * r2;
     }
-  return P;
+  }
+  PatchValue Pv;
+  Pv.E = Eigen::Vector3d(E[0], E[1], E[2]);
+  Pv.Eu = Eigen::Vector3d(Eu[0], Eu[1], Eu[2]);
+  Pv.Ev = Eigen::Vector3d(Ev[0], Ev[1], Ev[2]);
+  Pv.Euu = Eigen::Vector3d(Euu[0], Euu[1], Euu[2]);
+  Pv.Euv = Eigen::Vector3d(Euv[0], Euv[1], Euv[2]);
+  Pv.Evv = Eigen::Vector3d(Evv[0], Evv[1], Evv[2]);
+  return Pv;
+}
+
+static PatchValue evaluatePatch(const ControlPoints& CP, int chart, int deg, int m, Complex w, int order) {
+  return deg == 3 ? evaluatePatchT<3>(CP, chart, deg, m, w, order) : evaluatePatchT<-1>(CP, chart, deg, m, w, order);
 }
 
 // Core evaluation with derivatives w.r.t. the quad's (s, t) (baseCorner < 0) or the chart

@@ -1,0 +1,127 @@
+// Smooth closest point vs the raw Embree mesh query, on the same surface and the same query set,
+// in one process: (a) raw Embree closest point on the float tessellation (unbounded radius),
+// (b) carpus smooth closest point, cold start (batch API: Morton order, finite radius from the
+// previous answer), (c) carpus warm start from previous foot points, (d) accuracy of (b) and (c)
+// against a double-precision exhaustive reference (dense (quad, s, t) grid + Newton) on a subset.
+// Queries: random points within +-2 mm of the surface, in random order.
+#include <benchmark/benchmark.h>
+
+#include <cstdio>
+#include <cstdlib>
+#include <map>
+#include <memory>
+#include <random>
+
+#include "bench_shapes.h"
+#include "carpus/surface/closest_point.h"
+
+using namespace carpus;
+
+namespace {
+
+struct Setup {
+  ManifoldSurface surface;
+  std::unique_ptr<SurfaceQuery> query;
+  Eigen::MatrixX3d X;            // queries
+  Eigen::MatrixX3d Xmoved;       // the same queries moved by 0.05 mm (warm start input)
+  std::vector<SurfacePoint> seeds;
+};
+
+Setup& setup(int resolution) {
+  static std::map<int, std::unique_ptr<Setup>> cache;
+  auto& s = cache[resolution];
+  if (s) return *s;
+  SurfaceOptions o;
+  o.levels = 2;
+  ManifoldSurface S = ManifoldSurface::fromGenerator(test::poly(test::genus1Mesh()), o);
+  SurfaceQueryOptions qo;
+  qo.resolution = resolution;
+  auto Q = std::make_unique<SurfaceQuery>(S, qo);
+  const int n = std::getenv("CARPUS_BENCH_QUERIES") ? std::atoi(std::getenv("CARPUS_BENCH_QUERIES")) : 1000000;
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> u(-2, 2);
+  const auto sites = test::randomPoints(S.nQuads(), n, 3);
+  Eigen::MatrixX3d X(n, 3), Y(n, 3);
+  std::normal_distribution<double> g(0, 1);
+  for (int i = 0; i < n; ++i) {
+    X.row(i) = (S.position(sites[i]) + u(rng) * S.normal(sites[i])).transpose();
+    Y.row(i) = X.row(i) + 0.05 * Eigen::RowVector3d(g(rng), g(rng), g(rng)).normalized();
+  }
+  s = std::make_unique<Setup>(Setup{S, std::move(Q), X, Y, {}});
+  const auto feet = s->query->closestPoints(X);
+  for (const auto& f : feet) s->seeds.push_back(f.foot);
+  return *s;
+}
+
+void BM_EmbreeMeshClosestPoint(benchmark::State& state) {
+  Setup& s = setup(static_cast<int>(state.range(0)));
+  const Eigen::Index n = s.X.rows();
+  for (auto _ : state)
+    for (Eigen::Index i = 0; i < n; ++i) benchmark::DoNotOptimize(s.query->tessellationDistance(s.X.row(i).transpose()));
+  state.SetItemsProcessed(state.iterations() * n);
+  state.counters["triangles"] = s.query->tessellation().mesh.nFaces();
+}
+
+void BM_SmoothClosestPointCold(benchmark::State& state) {
+  Setup& s = setup(static_cast<int>(state.range(0)));
+  const int threads = static_cast<int>(state.range(1));
+  for (auto _ : state) benchmark::DoNotOptimize(s.query->closestPoints(s.X, threads));
+  state.SetItemsProcessed(state.iterations() * s.X.rows());
+  state.counters["triangles"] = s.query->tessellation().mesh.nFaces();
+  state.counters["threads"] = threads;
+}
+
+void BM_SmoothClosestPointWarm(benchmark::State& state) {
+  Setup& s = setup(static_cast<int>(state.range(0)));
+  const int threads = static_cast<int>(state.range(1));
+  for (auto _ : state) benchmark::DoNotOptimize(s.query->closestPointsFrom(s.Xmoved, s.seeds, threads));
+  state.SetItemsProcessed(state.iterations() * s.X.rows());
+  state.counters["threads"] = threads;
+}
+
+// Accuracy against the exhaustive double reference on 2,000 queries.
+void BM_AccuracyAgainstExhaustive(benchmark::State& state) {
+  Setup& s = setup(static_cast<int>(state.range(0)));
+  const ManifoldSurface& S = s.surface;
+  const int n = 2000, grid = 10;
+  std::vector<SurfacePoint> sites;
+  for (int q = 0; q < S.nQuads(); ++q)
+    for (int i = 0; i <= grid; ++i)
+      for (int j = 0; j <= grid; ++j) sites.push_back({q, double(i) / grid, double(j) / grid});
+  Eigen::MatrixX3d P(static_cast<Eigen::Index>(sites.size()), 3);
+  for (std::size_t k = 0; k < sites.size(); ++k) P.row(static_cast<Eigen::Index>(k)) = S.position(sites[k]).transpose();
+  double worstCold = 0, worstWarm = 0;
+  for (auto _ : state) {
+    const auto cold = s.query->closestPoints(s.X.topRows(n), 1);
+    const auto warm = s.query->closestPointsFrom(s.Xmoved.topRows(n), std::vector<SurfacePoint>(s.seeds.begin(), s.seeds.begin() + n), 1);
+    for (int i = 0; i < n; ++i) {
+      for (int pass = 0; pass < 2; ++pass) {
+        const Eigen::Vector3d x = (pass == 0 ? s.X : s.Xmoved).row(i).transpose();
+        const Eigen::VectorXd d = (P.rowwise() - x.transpose()).rowwise().norm();
+        const double best = d.minCoeff();
+        std::vector<Eigen::Index> bestOfQuad(S.nQuads(), -1);
+        for (Eigen::Index k = 0; k < d.size(); ++k) {
+          if (d[k] > best + 0.5) continue;
+          Eigen::Index& b = bestOfQuad[sites[k].quad];
+          if (b < 0 || d[k] < d[b]) b = k;
+        }
+        double ref = 1e300;
+        for (Eigen::Index k : bestOfQuad)
+          if (k >= 0) ref = std::min(ref, s.query->closestPointFrom(x, sites[k]).distance);
+        if (pass == 0 && std::abs(cold[i].distance - ref) > 1e-6) std::fprintf(stderr, "cold %d: %.9g vs ref %.9g\n", i, cold[i].distance, ref);
+        if (pass == 0) worstCold = std::max(worstCold, std::abs(cold[i].distance - ref));
+        else worstWarm = std::max(worstWarm, std::abs(warm[i].distance - ref));
+      }
+    }
+  }
+  state.counters["max_err_cold_mm"] = worstCold;
+  state.counters["max_err_warm_mm"] = worstWarm;
+}
+
+}  // namespace
+
+BENCHMARK(BM_EmbreeMeshClosestPoint)->Arg(2)->Arg(4)->Arg(8)->Unit(benchmark::kMillisecond)->Iterations(1);
+BENCHMARK(BM_SmoothClosestPointCold)->Args({2, 1})->Args({4, 1})->Args({8, 1})->Args({4, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
+BENCHMARK(BM_SmoothClosestPointWarm)->Args({4, 1})->Args({4, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
+BENCHMARK(BM_AccuracyAgainstExhaustive)->Arg(4)->Unit(benchmark::kMillisecond)->Iterations(1);
+BENCHMARK_MAIN();
