@@ -62,7 +62,7 @@ set -e
 summary_pattern='tests passed, [0-9]+ tests? failed out of|No tests were found'
 # Everything but the per-test progress lines and the summary (so failures and their output show).
 grep -v -E "^ *Start +[0-9]+: |^ *[0-9]+/[0-9]+ Test +#[0-9]+: .* Passed|$summary_pattern" "$log" \
-  | sed -e '/^$/N;/^\n$/D' | grep -v -E '^Test project |^Total Test time' || true
+  | sed -e '/^$/N;/^\n$/D' | grep -v -E '^Test project |^Total Test time|^Internal ctest changing into directory' || true
 summary=$(grep -E "$summary_pattern" "$log" | tail -n 1 || true)
 if [ -z "$summary" ]; then
   summary="ctest failed with status $status before reporting a summary (see $log)"
