@@ -17,6 +17,7 @@ set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 option(CARPUS_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(CARPUS_BUILD_BENCH "Build the Google Benchmark programs" ON)
 option(CARPUS_BUILD_APPS "Build the carpus command-line tool" ON)
+option(CARPUS_BUILD_PYTHON "Build the Python bindings" ON)
 option(CARPUS_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 
 include(GNUInstallDirs)
@@ -80,6 +81,9 @@ if(CARPUS_BUILD_BENCH)
   if(benchmark_FOUND)
     add_subdirectory(bench)
   endif()
+endif()
+if(CARPUS_BUILD_PYTHON)  # after tests/: registers its pytest run with CTest; skipped without pybind11
+  add_subdirectory(python)
 endif()
 
 install(DIRECTORY data/generators DESTINATION ${CMAKE_INSTALL_DATADIR}/carpus)
