@@ -339,6 +339,15 @@ SurfaceQuery::SurfaceQuery(const ManifoldSurface& surface, const SurfaceQueryOpt
   if (options.resolution < 1) CARPUS_THROW_INPUT("surface query resolution must be >= 1, got ", options.resolution);
   if (options.maxIterations < 1) CARPUS_THROW_INPUT("surface query maxIterations must be >= 1");
   Impl& I = *impl_;
+  {
+    const Eigen::MatrixX3d& Vm = surface.manifoldPositions();
+    I.scale = std::max((Vm.colwise().maxCoeff() - Vm.colwise().minCoeff()).norm(), 1e-300);
+    const PolyhedronTopology& M = surface.topology().manifold;
+    I.boundaryEdgeOfQuad.assign(4 * static_cast<std::size_t>(M.nFaces()), 0);
+    for (int q = 0; q < M.nFaces(); ++q)
+      for (int k = 0; k < 4; ++k) I.boundaryEdgeOfQuad[4 * q + k] = M.twin(M.faceHalfedge(q) + k) < 0;
+  }
+  if (!options.buildIndex) return;
   I.tess = tessellate(surface, options.resolution);
   const Eigen::MatrixX3d& V = I.tess.mesh.vertices;
   const Eigen::Vector3d lo = V.colwise().minCoeff(), hi = V.colwise().maxCoeff();
@@ -398,10 +407,6 @@ SurfaceQuery::SurfaceQuery(const ManifoldSurface& surface, const SurfaceQueryOpt
       cell = std::max(cell, (a - b).norm());
     }
   I.cellSize = cell;
-  const PolyhedronTopology& M = surface.topology().manifold;
-  I.boundaryEdgeOfQuad.assign(4 * static_cast<std::size_t>(M.nFaces()), 0);
-  for (int q = 0; q < M.nFaces(); ++q)
-    for (int k = 0; k < 4; ++k) I.boundaryEdgeOfQuad[4 * q + k] = M.twin(M.faceHalfedge(q) + k) < 0;
 
   std::vector<float> fv(I.vertices.begin(), I.vertices.end());
   std::vector<unsigned> ti(I.triangles.begin(), I.triangles.end());
@@ -424,8 +429,15 @@ void checkFinite(const Eigen::Vector3d& x, Eigen::Index row) {
 }
 }  // namespace
 
+namespace {
+void requireIndex(const detail::EmbreeScene& scene) {
+  if (!scene.scene()) CARPUS_THROW_INPUT("surface query built without an index (buildIndex = false): only warm-started queries are available");
+}
+}  // namespace
+
 ClosestPoint SurfaceQuery::closestPoint(const Eigen::Vector3d& x) const {
   checkFinite(x, 0);
+  requireIndex(impl_->scene);
   std::vector<Candidate> cands;
   return impl_->query(x, std::numeric_limits<double>::infinity(), cands);
 }
@@ -487,6 +499,7 @@ void runParallel(int threads, int n, F&& body) {
 
 std::vector<ClosestPoint> SurfaceQuery::closestPoints(const Eigen::Ref<const Eigen::MatrixX3d>& X, int threads) const {
   for (Eigen::Index i = 0; i < X.rows(); ++i) checkFinite(X.row(i).transpose(), i);
+  requireIndex(impl_->scene);
   const int n = static_cast<int>(X.rows());
   std::vector<ClosestPoint> out(n);
   const std::vector<int> order = mortonOrder(X);
@@ -524,6 +537,7 @@ std::vector<ClosestPoint> SurfaceQuery::closestPointsFrom(const Eigen::Ref<const
 
 double SurfaceQuery::tessellationDistance(const Eigen::Vector3d& x, int* triangle) const {
   checkFinite(x, 0);
+  requireIndex(impl_->scene);
   PointQueryState st;
   st.x = x - impl_->centre;
   st.vertices = impl_->vertices.data();
@@ -545,6 +559,7 @@ RayHit SurfaceQuery::intersect(const Eigen::Vector3d& origin, const Eigen::Vecto
                                double tMax) const {
   checkFinite(origin, 0);
   checkFinite(direction, 1);
+  requireIndex(impl_->scene);
   const double dn = direction.norm();
   if (!(dn > 0)) CARPUS_THROW_INPUT("ray cast: direction must be non-zero");
   const Eigen::Vector3d d = direction / dn;

@@ -490,18 +490,6 @@ SurfaceGeometry ManifoldSurface::geometry(const SurfacePoint& p) const {
 
 namespace {
 
-void mergeWeights(SparseWeights& w) {
-  std::sort(w.begin(), w.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
-  std::size_t out = 0;
-  for (std::size_t i = 0; i < w.size(); ++i) {
-    if (out > 0 && w[out - 1].first == w[i].first)
-      w[out - 1].second += w[i].second;
-    else
-      w[out++] = w[i];
-  }
-  w.resize(out);
-}
-
 }  // namespace
 
 SparseWeights ManifoldSurface::controlPointWeights(const SurfacePoint& p) const {
@@ -538,32 +526,60 @@ SparseWeights ManifoldSurface::controlPointWeights(const SurfacePoint& p) const 
   return out;
 }
 
+namespace {
+
+// Dense accumulator with a touched list: sums weights per index without sorting all products.
+struct WeightAccumulator {
+  std::vector<double> value;
+  std::vector<int> touched;
+  void reset(std::size_t n) {
+    if (value.size() < n) value.assign(n, 0.0);
+  }
+  void add(int i, double w) {
+    if (value[i] == 0.0) touched.push_back(i);
+    value[i] += w;
+    if (value[i] == 0.0) value[i] = 1e-300;  // keep it marked as touched
+  }
+  SparseWeights take() {
+    std::sort(touched.begin(), touched.end());
+    SparseWeights out;
+    out.reserve(touched.size());
+    for (int i : touched) {
+      out.emplace_back(i, value[i] == 1e-300 ? 0.0 : value[i]);
+      value[i] = 0.0;
+    }
+    touched.clear();
+    return out;
+  }
+};
+
+}  // namespace
+
 SparseWeights ManifoldSurface::manifoldVertexWeights(const SurfacePoint& p) const {
   const SparseWeights cw = controlPointWeights(p);
   const int nc = topology_->nControlPerPatch();
-  SparseWeights out;
+  thread_local WeightAccumulator acc;
+  acc.reset(static_cast<std::size_t>(topology_->manifold.nVertices()));
   for (const auto& [index, weight] : cw) {
     const int chart = index / nc, row = index % nc;
     const Eigen::MatrixXd& F = topology_->patchOperator[chart];
     const auto& cols = topology_->patchColumns[chart];
     for (std::size_t c = 0; c < cols.size(); ++c) {
       const double f = F(row, static_cast<Eigen::Index>(c));
-      if (f != 0.0) out.emplace_back(cols[c], weight * f);
+      if (f != 0.0) acc.add(cols[c], weight * f);
     }
   }
-  mergeWeights(out);
-  return out;
+  return acc.take();
 }
 
 SparseWeights ManifoldSurface::generatorVertexWeights(const SurfacePoint& p) const {
   const SparseWeights mw = manifoldVertexWeights(p);
   const SparseMatrix& R = topology_->refinement;
-  SparseWeights out;
+  thread_local WeightAccumulator acc;
+  acc.reset(static_cast<std::size_t>(topology_->generator.nVertices()));
   for (const auto& [index, weight] : mw)
-    for (SparseMatrix::InnerIterator it(R, index); it; ++it)
-      out.emplace_back(static_cast<int>(it.col()), weight * it.value());
-  mergeWeights(out);
-  return out;
+    for (SparseMatrix::InnerIterator it(R, index); it; ++it) acc.add(static_cast<int>(it.col()), weight * it.value());
+  return acc.take();
 }
 
 }  // namespace carpus

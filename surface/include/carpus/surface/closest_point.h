@@ -21,6 +21,7 @@ struct SurfaceQueryOptions {
   int maxIterations = 40;        ///< Newton iterations per candidate
   double tolerance = 1e-12;      ///< convergence: |step| < tolerance * surface size, or tangent residual
   double errorSafety = 1.5;      ///< factor on the sampled tessellation error for the padded radius
+  bool buildIndex = true;        ///< false: no tessellation or BVH; only warm-started queries (closestPointFrom)
 };
 
 /// Result of one closest-point query. Never NaN.
@@ -48,7 +49,8 @@ struct RayHit {
 
 class SurfaceQuery {
  public:
-  /// Tessellates `surface` and builds the Embree BVH. The surface is copied (shared topology).
+  /// Tessellates `surface` and builds the Embree BVH (unless options.buildIndex is false). The surface
+  /// is copied (shared topology).
   explicit SurfaceQuery(const ManifoldSurface& surface, const SurfaceQueryOptions& options = {});
   ~SurfaceQuery();
   SurfaceQuery(SurfaceQuery&&) noexcept;

@@ -1,0 +1,73 @@
+// Hierarchical fit of a manifold surface to a bone point cloud (the seed paper's method, design.md 3,
+// docs/fit.md): initial alignment of the generator (principal axes + scale, then similarity ICP),
+// then level 1 (generator vertices), level 2 (manifold polyhedron vertices), level 3 (patch control
+// points where enough data projects), each iterating closest-point projection + sparse least squares
+// until the RMS change falls below a tolerance.
+#pragma once
+
+#include <Eigen/Core>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "carpus/surface/error.h"
+#include "carpus/surface/manifold_surface.h"
+#include "carpus/surface/polyhedron.h"
+
+namespace carpus::fit {
+
+/// seed: point projection + linear least squares, per-patch fits at level 3 with the 5x5 grid of
+///       tangent-plane constraints, no robust weights (the paper).
+/// robust: the default - the same projection, but one global sparse solve per level (level 3 blends
+///       the overlapping patches exactly), Levenberg-Marquardt damping towards the current surface,
+///       Tukey weights on a MAD scale against spurious interior points and outliers.
+enum class Scheme { Seed, Robust };
+
+struct FitOptions {
+  int levels = 3;                  ///< fit levels: 1 generator, 2 + manifold vertices, 3 + control points
+  Scheme scheme = Scheme::Robust;
+  SurfaceOptions surface;          ///< refinement levels, k, patch degree and grid of the surface
+  bool align = true;               ///< principal axes + similarity ICP before level 1
+  int alignIterations = 15;        ///< similarity ICP iterations (after 5 per start of the multi-start)
+  double beta = 0.05;              ///< centroid (umbrella) constraint weight per vertex, relative to one data point
+  double alphaC = 1.0;             ///< weight of the 5x5 patch grid constraints (seed scheme), 1 = one data point
+  double smoothness = 1e-3;        ///< thin-plate weight on each patch's control grid at level 3
+  double damping = 1e-3;           ///< LM damping (robust scheme), relative to the mean diagonal
+  double tolerance = 5e-3;         ///< stop a level when |RMS change| < tolerance * RMS
+  int maxIterations = 15;          ///< per level
+  int minPointsPerPatch = 0;       ///< level 3 fits a patch only with at least this many points (0: grid^2)
+  double tukey = 4.685;            ///< robust scheme: Tukey constant in MAD-sigmas
+  double minSigma = 0.005;         ///< robust scheme: floor of the robust scale, mm
+  int threads = 0;                 ///< 0 = all cores
+  std::function<void(const std::string&)> progress;  ///< one line per level (may be empty)
+};
+
+/// Distances from the data points to the surface at the end of a level (mm).
+struct LevelReport {
+  int level = 0;         ///< 0 = alignment, 1..3, or the final report
+  int iterations = 0;
+  double seconds = 0;
+  double meanMm = 0, rmsMm = 0, p95Mm = 0, maxMm = 0;
+  double ci95Mm = 0;     ///< half-width of the 95% confidence interval of the mean
+  int patchesFitted = 0; ///< level 3: patches with enough data
+};
+
+struct FitResult {
+  ManifoldSurface surface;
+  Status status = Status::Success;
+  std::string message;               ///< explanation when status != Success
+  std::vector<LevelReport> levels;   ///< alignment (if any) then one per fitted level
+  LevelReport final;
+  Eigen::VectorXd distances;         ///< unsigned data-to-surface distance per point (mm)
+  std::vector<SurfacePoint> feet;    ///< foot point per data point
+  double seconds = 0;
+};
+
+/// Fits `generator`'s manifold surface to `points` (n x 3, mm, n >= 20). Throws InvalidInput for bad
+/// input (too few points, non-finite rows, bad options); numerical trouble comes back as a status.
+FitResult fitSurface(const Eigen::MatrixX3d& points, const Polyhedron& generator, const FitOptions& options = {});
+
+/// Distance statistics of a set of unsigned distances.
+LevelReport distanceStatistics(const Eigen::VectorXd& distances);
+
+}  // namespace carpus::fit
