@@ -39,3 +39,18 @@ foreach(layer surface fit kinematics analysis apps)
   endif()
   gtest_discover_tests(carpus_${layer}_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
 endforeach()
+
+# Packaging: `cmake --install` of this build into a fresh prefix, then tests/consumer built against it
+# with find_package(carpus) and run; also the installed CLI and Python module (tests/consumer/run.sh).
+# Needs the whole build (ctest after building all, as scripts/test.sh does).
+set(consumer_env CMAKE=${CMAKE_COMMAND})
+set(consumer_python "")  # run.sh then uses the build's CARPUS_PYTHON_EXECUTABLE
+if(CARPUS_SANITIZE)  # instrumented libraries: link the consumer alike; no uninstrumented Python
+  list(APPEND consumer_env "CARPUS_CONSUMER_CMAKE_ARGS=-DCMAKE_EXE_LINKER_FLAGS=-fsanitize=address,undefined")
+  set(consumer_python none)
+endif()
+add_test(NAME Packaging.InstallAndConsume
+  COMMAND ${CMAKE_COMMAND} -E env ${consumer_env}
+    bash ${CMAKE_CURRENT_SOURCE_DIR}/consumer/run.sh ${PROJECT_BINARY_DIR} ${CMAKE_CURRENT_BINARY_DIR}/consumer
+    ${CMAKE_CXX_COMPILER} ${CMAKE_GENERATOR} ${consumer_python})
+set_tests_properties(Packaging.InstallAndConsume PROPERTIES TIMEOUT 900)
