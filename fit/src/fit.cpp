@@ -444,8 +444,12 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
     bool converged = false;
     int patchesFitted = 0;
     for (it = 1; it <= o.maxIterations; ++it) {
+      const ManifoldSurface before = S;  // the step is undone if it makes the fit worse
+      const Projection projectionBefore = P;
       Eigen::VectorXd w = Eigen::VectorXd::Ones(n);
-      if (o.scheme == Scheme::Robust) w = tukeyWeights(P.signedDistance, o.tukey, o.minSigma);
+      // Robust weights from level 2 on: at level 1 large residuals are misfit of the coarse shape,
+      // not outliers, and down-weighting them would keep those regions from being fitted.
+      if (o.scheme == Scheme::Robust && level >= 2) w = tukeyWeights(P.signedDistance, o.tukey, o.minSigma);
       if (level == 3 && o.scheme == Scheme::Seed) {
         const int minPts = o.minPointsPerPatch > 0 ? o.minPointsPerPatch : S.options().grid * S.options().grid;
         patchesFitted = fitPatchesSeed(S, D, P, o, minPts);
@@ -513,6 +517,14 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
       if (!std::isfinite(now)) {
         res.status = Status::NumericalIssue;
         res.message = "level " + std::to_string(level) + ": non-finite distances";
+        break;
+      }
+      if (now > prevRms * (1 + 1e-9)) {
+        // Worse than before (e.g. a fold pulled by re-weighted data): keep the previous surface and
+        // end this level.
+        S = before;
+        P = projectionBefore;
+        converged = true;
         break;
       }
       const double change = std::abs(prevRms - now);

@@ -366,3 +366,35 @@ TEST_F(CliTest, DemoWritesItsOutputs) {
 }
 
 }  // namespace
+
+TEST_F(CliTest, PhantomFitDistancePipeline) {
+  const json ph = carpusJson("phantom --shape lunate --noise-mm 0.02 --seed 4 -o ph");
+  ASSERT_GT(ph["points"].get<int>(), 1000);
+  const double floor = ph["noise_floor_mm"].get<double>();
+  const json f = carpusJson("fit ph/points.xyz -g ph/generator.obj -o lun.surface --report r.json -q");
+  EXPECT_EQ(f["levels"].size(), 4u);  // alignment + 3 levels
+  const double mean = f["final"]["mean_mm"].get<double>();
+  EXPECT_LT(mean, 3.0 * floor) << "noise floor " << floor;  // pipeline check; accuracy is tested in tests/fit
+  const json report = json::parse(readText(dir_ / "r.json"));
+  for (const char* key : {"iterations", "seconds", "mean_mm", "rms_mm", "p95_mm", "max_mm", "ci95_mm"})
+    EXPECT_TRUE(report["final"].contains(key)) << key;
+  const json d = carpusJson("distance lun.surface ph/points.xyz -o d.csv --threads 2");
+  EXPECT_EQ(d["count"].get<int>(), ph["points"].get<int>());
+  EXPECT_NEAR(d["mean_abs_mm"].get<double>(), mean, 1e-3 * mean);  // the fit's own (coarser-index) projection
+  const std::string csv = readText(dir_ / "d.csv");
+  EXPECT_EQ(csv.substr(0, csv.find('\n')), "i,signed_mm,quad,s,t,x,y,z,nx,ny,nz");
+  EXPECT_EQ(countLines(csv), ph["points"].get<int>() + 1);
+  // Thread count does not change the answers.
+  const json d1 = carpusJson("distance lun.surface ph/points.xyz -o d1.csv --threads 1");
+  EXPECT_EQ(readText(dir_ / "d1.csv"), csv);
+  // A NaN row names the point.
+  writeFile("bad.xyz", "0 0 0\n1 2 nan\n");
+  const CliRun bad = carpus("distance lun.surface bad.xyz -o out.csv");
+  EXPECT_NE(bad.code, 0);
+  EXPECT_NE(bad.err.find("bad.xyz"), std::string::npos) << bad.err;
+  EXPECT_FALSE(fs::exists(dir_ / "out.csv"));
+  // Too few points for a fit.
+  writeFile("few.xyz", "0 0 0\n1 0 0\n0 1 0\n");
+  expectFailure(carpus("fit few.xyz -g ph/generator.obj -o x.surface"), 1, {"at least 20"});
+  EXPECT_FALSE(fs::exists(dir_ / "x.surface"));
+}

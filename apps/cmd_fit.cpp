@@ -1,0 +1,94 @@
+// carpus fit POINTS --generator G -o SURFACE: the hierarchical fit of a manifold surface.
+#include <iostream>
+#include <memory>
+
+#include "carpus/fit/fit.h"
+#include "carpus/surface/atomic_file.h"
+#include "carpus/surface/point_cloud_io.h"
+#include "carpus/surface/surface_io.h"
+#include "commands.h"
+
+namespace carpus::cli {
+namespace {
+
+struct FitArgs {
+  std::string points, generator, output, report, scheme = "robust", k = "2";
+  int levels = 3, refinement = 1, threads = 0;
+  bool quiet = false;
+};
+
+nlohmann::json levelJson(const fit::LevelReport& r) {
+  return {{"level", r.level},   {"iterations", r.iterations}, {"seconds", r.seconds}, {"mean_mm", r.meanMm},
+          {"rms_mm", r.rmsMm},  {"p95_mm", r.p95Mm},          {"max_mm", r.maxMm},    {"ci95_mm", r.ci95Mm},
+          {"patches_fitted", r.patchesFitted}};
+}
+
+int runFit(const FitArgs& a) {
+  checkOutputPath(a.output);
+  if (!a.report.empty()) checkOutputPath(a.report);
+  const Eigen::MatrixX3d X = readPointCloud(a.points);
+  const Polyhedron G = readPolyhedron(a.generator);
+  fit::FitOptions o;
+  o.levels = a.levels;
+  o.scheme = a.scheme == "seed" ? fit::Scheme::Seed : fit::Scheme::Robust;
+  o.surface.k = parseContinuity(a.k);
+  o.surface.levels = a.refinement;
+  o.threads = a.threads;
+  if (!a.quiet) o.progress = [](const std::string& line) { std::cerr << "carpus fit: " << line << std::endl; };
+  const fit::FitResult r = fitSurface(X, G, o);
+  if (r.status == Status::NumericalIssue) throw InvalidInput(a.points + ": fit failed: " + r.message);
+  nlohmann::json j;
+  j["points"] = a.points;
+  j["generator"] = a.generator;
+  j["output"] = a.output;
+  j["status"] = toString(r.status);
+  if (!r.message.empty()) j["message"] = r.message;
+  j["count"] = X.rows();
+  j["scheme"] = a.scheme == "seed" ? "seed" : "robust";
+  j["seconds"] = r.seconds;
+  nlohmann::json levels = nlohmann::json::array();
+  for (const auto& l : r.levels) levels.push_back(levelJson(l));
+  j["levels"] = levels;
+  j["final"] = levelJson(r.final);
+  writeSurface(a.output, r.surface);
+  if (!a.report.empty()) writeFileAtomically(a.report, [&](std::ostream& os) { os << j.dump(2) << '\n'; });
+  printJson(j);
+  return 0;
+}
+
+CommandRunner setupFit(CLI::App& app) {
+  auto a = std::make_shared<FitArgs>();
+  app.add_option("points", a->points, "Points: .xyz/.csv/.pts/.txt text or a mesh file (its vertices)")
+      ->required()
+      ->type_name("POINTS");
+  app.add_option("-g,--generator", a->generator, "Generator polyhedron (.obj .off .ply .stl .vtk)")
+      ->required()
+      ->type_name("G");
+  app.add_option("-o,--output", a->output, "Fitted surface file (.surface)")->required()->type_name("SURFACE");
+  app.add_option("--report", a->report, "Per-level report as JSON (levels, final)")->type_name("R.json");
+  app.add_option("--levels", a->levels, "Fit levels: 1 generator, 2 + manifold vertices, 3 + control points")
+      ->check(CLI::Range(1, 3))
+      ->capture_default_str();
+  app.add_option("--scheme", a->scheme,
+                 "seed: the paper's projection + per-patch least squares; robust (alias sdm): global "
+                 "damped robust solves (default)")
+      ->check(CLI::IsMember({"seed", "robust", "sdm"}))
+      ->capture_default_str();
+  app.add_option("--k", a->k, "Continuity C^k of the surface: an integer >= 1 or inf")
+      ->check(continuityValidator())
+      ->capture_default_str();
+  app.add_option("--refinement", a->refinement, "Catmull-Clark steps from generator to manifold polyhedron")
+      ->check(CLI::Range(1, 4))
+      ->capture_default_str();
+  app.add_option("--threads", a->threads, "Threads (0 = all cores)")->check(CLI::Range(0, 1024));
+  app.add_flag("-q,--quiet", a->quiet, "No progress lines on stderr");
+  app.footer("Prints one line of JSON with status, levels and final (iterations, seconds, mean_mm, rms_mm, "
+             "p95_mm, max_mm, ci95_mm); a progress line per level goes to stderr.");
+  return [a] { return runFit(*a); };
+}
+
+}  // namespace
+
+CARPUS_REGISTER_COMMAND("fit", "Fit a manifold surface to a bone point cloud (hierarchical, 3 levels)", 40, setupFit);
+
+}  // namespace carpus::cli
