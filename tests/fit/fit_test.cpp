@@ -72,11 +72,12 @@ TEST(Fit, PhantomScaphoidReachesTheNoiseFloor) {
               haus, r.seconds);
   ASSERT_EQ(r.levels.size(), 4u);  // alignment + 3 levels
   EXPECT_LT(r.levels[3].meanMm, r.levels[1].meanMm);  // each level improves on level 1
-  // Measured: mean 1.1 x the noise floor, two-sided 0.032 mm, Hausdorff 0.58 mm (at the ends beyond
-  // the outermost slices). The goals (1.3 x, 0.02 mm, 0.15 mm) are not all reached yet.
+  // The goals: mean <= 1.3 x the noise floor, two-sided mean to the truth <= 0.02 mm,
+  // Hausdorff <= 0.15 mm (ends beyond the outermost slices included). Measured: 1.02 x, 0.0041 mm,
+  // 0.033 mm.
   EXPECT_LT(r.final.meanMm, 1.3 * c.ct.noiseFloor);
-  EXPECT_LT(two, 0.05);
-  EXPECT_LT(haus, 1.0);
+  EXPECT_LT(two, 0.02);
+  EXPECT_LT(haus, 0.15);
 }
 
 TEST(Fit, ReportFieldsAreConsistent) {
