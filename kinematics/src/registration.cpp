@@ -53,18 +53,27 @@ class KdTree {
     std::iota(idx.begin(), idx.end(), 0);
     pts_.resize(3 * static_cast<std::size_t>(n));
     ids_.resize(n);
+    pos_.resize(n);
     nodes_.reserve(2 * static_cast<std::size_t>(n / kLeaf + 1));
     build(P, idx, 0, n);
     for (int i = 0; i < n; ++i) {
       ids_[i] = idx[i];
+      pos_[idx[i]] = i;
       for (int c = 0; c < 3; ++c) pts_[3 * static_cast<std::size_t>(i) + c] = P(idx[i], c);
     }
   }
 
-  /// Nearest point index and squared distance.
-  int nearest(const Eigen::Vector3d& q, double* d2out) const {
+  /// Nearest point index and squared distance. `hint` (a point index, or -1) only speeds the search up:
+  /// its distance is the initial bound (e.g. the previous nearest point of a slightly moved query).
+  int nearest(const Eigen::Vector3d& q, int hint, double* d2out) const {
     double best = kInf;
     int bestIdx = -1;
+    if (hint >= 0) {
+      bestIdx = pos_[hint];
+      const double* p = &pts_[3 * static_cast<std::size_t>(bestIdx)];
+      const double dx = q[0] - p[0], dy = q[1] - p[1], dz = q[2] - p[2];
+      best = dx * dx + dy * dy + dz * dz;
+    }
     search(0, q, best, bestIdx);
     if (d2out) *d2out = best;
     return ids_[bestIdx];
@@ -80,7 +89,8 @@ class KdTree {
   };
   std::vector<Node> nodes_;
   std::vector<double> pts_;
-  std::vector<int> ids_;
+  std::vector<int> ids_;  // tree position -> point index
+  std::vector<int> pos_;  // point index -> tree position
 
   int build(const Eigen::MatrixX3d& P, std::vector<int>& idx, int begin, int end) {
     const int id = static_cast<int>(nodes_.size());
@@ -214,6 +224,7 @@ struct Evaluation {
   Eigen::MatrixX3d grad;   // d r / d q (unit)
   std::vector<SurfacePoint> feet;
   std::vector<ClosestPoint> cps;  // smooth stage only
+  std::vector<int> vertex;        // nearest tessellation vertex of each point (search hints)
 };
 
 struct Step {
@@ -368,21 +379,21 @@ bool small(const Step& s, double rotTol, double transTol) {
 // ---------------------------------------------------------------------------------------------
 // Coarse evaluation: tangent plane of the nearest tessellation vertex.
 void evaluateCoarse(const Reference& ref, const Eigen::MatrixX3d& P, const RigidTransform& G, int threads,
-                    Evaluation& e, std::vector<int>* nearestVertex = nullptr) {
+                    Evaluation& e) {
   const int n = static_cast<int>(P.rows());
   e.q.resize(n, 3);
   e.r.resize(n);
   e.grad.resize(n, 3);
-  if (nearestVertex) nearestVertex->resize(n);
+  if (static_cast<int>(e.vertex.size()) != n) e.vertex.assign(n, -1);
   forBlocks(n, threads, [&](int begin, int end, int) {
     for (int i = begin; i < end; ++i) {
       const Eigen::Vector3d q = G.rotation * P.row(i).transpose() + G.translation;
-      const int k = ref.tree.nearest(q, nullptr);
+      const int k = ref.tree.nearest(q, e.vertex[i], nullptr);
       const Eigen::Vector3d nk = ref.normals.row(k).transpose();
       e.q.row(i) = q.transpose();
       e.r[i] = nk.dot(q - ref.vertices.row(k).transpose());
       e.grad.row(i) = nk.transpose();
-      if (nearestVertex) (*nearestVertex)[i] = k;
+      e.vertex[i] = k;
     }
   });
 }
@@ -390,11 +401,11 @@ void evaluateCoarse(const Reference& ref, const Eigen::MatrixX3d& P, const Rigid
 // Coarse ICP iterations; returns the iterations done.
 int coarseIcp(const Reference& ref, const Eigen::MatrixX3d& P, RigidTransform& G, int maxIterations,
               double rotTol, double transTol, const RegistrationOptions& o, Evaluation& e,
-              std::vector<double>& scratch, std::vector<int>* nearestVertex) {
+              std::vector<double>& scratch) {
   Eigen::VectorXd w;
   int it = 0;
   for (; it < maxIterations; ++it) {
-    evaluateCoarse(ref, P, G, o.threads, e, nearestVertex);
+    evaluateCoarse(ref, P, G, o.threads, e);
     const RobustStats s = robustStats(e.r, o, scratch);
     robustWeights(e.r, o, s, w);
     Step step = solveStep(e, w, ref.radius, o.threads);
@@ -452,7 +463,8 @@ CheckResult globalCheck(const Reference& ref, GlobalCheck mode, int threads, Eva
     forBlocks(n, threads, [&](int begin, int end, int) {
       for (int i = begin; i < end; ++i) {
         double d2 = 0;
-        ref.tree.nearest(e.q.row(i).transpose(), &d2);
+        const int hint = static_cast<int>(e.vertex.size()) == n ? e.vertex[i] : -1;
+        ref.tree.nearest(e.q.row(i).transpose(), hint, &d2);
         const ClosestPoint& cp = e.cps[i];
         flag[i] = cp.status != Status::Success || cp.distance > std::sqrt(d2) * (1 + 1e-12) + 1e-12 * ref.radius;
       }
@@ -490,6 +502,7 @@ void validate(const SurfaceQuery& reference, const Eigen::MatrixX3d& points, con
     CARPUS_THROW_INPUT("registration: trimFraction must be in (0, 1], got ", o.trimFraction);
   if (o.rollStarts < 1) CARPUS_THROW_INPUT("registration: rollStarts must be >= 1, got ", o.rollStarts);
   if (o.startSamples < 6) CARPUS_THROW_INPUT("registration: startSamples must be >= 6, got ", o.startSamples);
+  if (o.coarseSamples < 6) CARPUS_THROW_INPUT("registration: coarseSamples must be >= 6, got ", o.coarseSamples);
   if (o.startIterations < 0 || o.maxCoarseIterations < 0)
     CARPUS_THROW_INPUT("registration: startIterations and maxCoarseIterations must be >= 0");
   if (o.maxIterations < 1) CARPUS_THROW_INPUT("registration: maxIterations must be >= 1, got ", o.maxIterations);
@@ -500,6 +513,7 @@ void validate(const SurfaceQuery& reference, const Eigen::MatrixX3d& points, con
   if (!(o.inlierCutoff > 0)) CARPUS_THROW_INPUT("registration: inlierCutoff must be > 0, got ", o.inlierCutoff);
   if (!(o.rotationTolerance > 0) || !(o.translationTolerance > 0))
     CARPUS_THROW_INPUT("registration: rotationTolerance and translationTolerance must be > 0");
+  if (!(o.refineRatio >= 1)) CARPUS_THROW_INPUT("registration: refineRatio must be >= 1, got ", o.refineRatio);
   if (o.globalCheckInterval < 1)
     CARPUS_THROW_INPUT("registration: globalCheckInterval must be >= 1, got ", o.globalCheckInterval);
   if (!(o.maxScaleRatio > 0)) CARPUS_THROW_INPUT("registration: maxScaleRatio must be > 0, got ", o.maxScaleRatio);
@@ -507,115 +521,50 @@ void validate(const SurfaceQuery& reference, const Eigen::MatrixX3d& points, con
     validateRigid(o.initialTransform->rotation, o.initialTransform->translation, "registration: initialTransform");
 }
 
+// Evenly strided subsample of at most m rows (the points themselves when m >= n).
+Eigen::MatrixX3d stridedSubsample(const Eigen::MatrixX3d& P, int m) {
+  const Eigen::Index n = P.rows();
+  if (m >= n) return P;
+  Eigen::MatrixX3d sub(m, 3);
+  for (int k = 0; k < m; ++k) sub.row(k) = P.row(static_cast<Eigen::Index>((static_cast<long long>(k) * n) / m));
+  return sub;
+}
+
 double rotationDifference(const RigidTransform& a, const RigidTransform& b) {
   return (RigidTransform{a.rotation * b.rotation.transpose(), Eigen::Vector3d::Zero()}).rotationAngle();
 }
 
-}  // namespace
 
-RegistrationResult registerSurface(const SurfaceQuery& reference, const Eigen::MatrixX3d& points,
-                                   const RegistrationOptions& options) {
-  validate(reference, points, options);
-  const RegistrationOptions& o = options;
+// Fills everything in `res` but the start fields; `res.coarseIterations` is added to.
+void refine(const Reference& ref, const Eigen::MatrixX3d& points, RigidTransform G, const RegistrationOptions& o,
+            RegistrationResult& res) {
   const int n = static_cast<int>(points.rows());
-
-  Reference ref(reference);
-  surfaceMoments(reference.tessellation().mesh, ref.centroid, ref.covariance);
-  ref.radius = std::max(robustRadius(ref.vertices), 1e-9);
-  const double pointRadius = robustRadius(points);
-  if (pointRadius > o.maxScaleRatio * ref.radius)
-    CARPUS_THROW_INPUT("registration: the points are far larger than the reference surface (robust radius ",
-                       pointRadius, " mm vs ", ref.radius, " mm, ratio ", pointRadius / ref.radius,
-                       " > maxScaleRatio ", o.maxScaleRatio, "): wrong units or the wrong surface?");
-
-  RegistrationResult res;
   std::vector<double> scratch;
   Evaluation e;
-  const double coarseRot = 1e-5, coarseTrans = 1e-4 * ref.radius;
+  const double coarseRot = 1e-4, coarseTrans = 1e-3 * ref.radius;
 
-  // --- 1. start(s). G maps the points onto the reference.
-  RigidTransform G;
-  if (o.initialTransform) {
-    G = o.initialTransform->inverse();
-    res.startsTried = 1;
-  } else {
-    const Eigen::Vector3d mu = points.colwise().mean().transpose();
-    const Eigen::MatrixX3d centred = points.rowwise() - mu.transpose();
-    const Eigen::Matrix3d cov = centred.transpose() * centred / static_cast<double>(n);
-    const Eigen::Matrix3d Ep = principalAxes(cov), Es = principalAxes(ref.covariance);
-    // Subsample for scoring the starts: every k-th point.
-    const int m = std::min(n, o.startSamples);
-    Eigen::MatrixX3d sub(m, 3);
-    for (int k = 0; k < m; ++k) sub.row(k) = points.row(static_cast<Eigen::Index>((static_cast<long long>(k) * n) / m));
-    struct Start {
-      RigidTransform G;
-      double score = kInf;
-      int iterations = 0;
-    };
-    std::vector<Start> starts;
-    for (int s1 = 1; s1 >= -1; s1 -= 2)
-      for (int k = 0; k < o.rollStarts; ++k) {
-        const double phi = 2 * kPi * k / o.rollStarts;
-        Eigen::Matrix3d roll;
-        roll << 1, 0, 0, 0, std::cos(phi), -std::sin(phi), 0, std::sin(phi), std::cos(phi);
-        const Eigen::Matrix3d F = Eigen::Vector3d(s1, 1, s1).asDiagonal();
-        const Eigen::Matrix3d R0 = Es * roll * F * Ep.transpose();
-        Start st;
-        st.G = RigidTransform{R0, ref.centroid - R0 * mu};
-        st.iterations =
-            coarseIcp(ref, sub, st.G, o.startIterations, coarseRot, coarseTrans, o, e, scratch, nullptr);
-        evaluateCoarse(ref, sub, st.G, o.threads, e);
-        st.score = trimmedRms(e.r, o.trimFraction, scratch);
-        starts.push_back(st);
-      }
-    res.startsTried = static_cast<int>(starts.size());
-    std::vector<int> order(starts.size());
-    std::iota(order.begin(), order.end(), 0);
-    std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return starts[a].score < starts[b].score; });
-    // Distinct solutions: greedy clustering in order of score.
-    std::vector<int> reps;
-    auto distinct = [&](const Start& a, const Start& b) {
-      return rotationDifference(a.G, b.G) > degToRad(2.0) ||
-             (a.G.apply(mu) - b.G.apply(mu)).norm() > 0.1 * ref.radius;
-    };
-    for (int i : order) {
-      bool isNew = true;
-      for (int r : reps)
-        if (!distinct(starts[i], starts[r])) {
-          isNew = false;
-          break;
-        }
-      if (isNew) reps.push_back(i);
-    }
-    const Start& best = starts[order[0]];
-    G = best.G;
-    res.coarseIterations = best.iterations;
-    res.distinctSolutions = static_cast<int>(reps.size());
-    res.bestStartRmsMm = best.score;
-    if (reps.size() > 1) {
-      res.secondStartRmsMm = starts[reps[1]].score;
-      res.ambiguityGapMm = res.secondStartRmsMm - res.bestStartRmsMm;
-      res.ambiguity = res.secondStartRmsMm > 0 ? res.bestStartRmsMm / res.secondStartRmsMm : 1.0;
-    }
-  }
-
-  // --- 2. coarse ICP on all points against the tessellation vertices' tangent planes.
-  std::vector<int> nearestVertex;
-  res.coarseIterations +=
-      coarseIcp(ref, points, G, o.maxCoarseIterations, coarseRot, coarseTrans, o, e, scratch, &nearestVertex);
-  if (nearestVertex.empty()) evaluateCoarse(ref, points, G, o.threads, e, &nearestVertex);
+  // --- 2. coarse ICP against the tessellation vertices' tangent planes (on a subsample: its accuracy
+  // is bounded by the vertex spacing anyway), then the nearest vertices of all points as seeds.
+  res.coarseIterations += coarseIcp(ref, stridedSubsample(points, o.coarseSamples), G, o.maxCoarseIterations,
+                                    coarseRot, coarseTrans, o, e, scratch);
+  evaluateCoarse(ref, points, G, o.threads, e);
   e.feet.resize(n);
-  for (int i = 0; i < n; ++i) e.feet[i] = ref.sites[nearestVertex[i]];
+  for (int i = 0; i < n; ++i) e.feet[i] = ref.sites[e.vertex[i]];
 
   // --- 3./4. smooth surface: robust stage, then least squares on the frozen inliers.
   enum class Stage { Robust, LeastSquares } stage = Stage::Robust;
-  const double robustRot = 100 * o.rotationTolerance, robustTrans = 100 * o.translationTolerance;
   Eigen::VectorXd w(n);
   RobustStats stats;
   std::vector<char> inlier(n, 1);
   bool converged = false, degenerate = false;
   int it = 0;
   int lastCheck = -1;
+  auto freeze = [&]() {
+    for (int i = 0; i < n; ++i) {
+      const double a = std::abs(e.r[i]);
+      inlier[i] = a <= stats.trim && a <= o.inlierCutoff * stats.sigma;
+    }
+  };
   for (it = 1; it <= o.maxIterations; ++it) {
     evaluateSmooth(ref, points, G, o.threads, e);
     if (it == 1 || (it - 1) % o.globalCheckInterval == 0) {
@@ -627,13 +576,12 @@ RegistrationResult registerSurface(const SurfaceQuery& reference, const Eigen::M
         stats = robustStats(e.r, o, scratch);
         robustWeights(e.r, o, stats, w);
         Step s = solveStep(e, w, ref.radius, o.threads);
-        if (!small(s, robustRot, robustTrans) && it <= o.maxIterations / 2) return s;
-        // Freeze the inlier set and switch to least squares.
+        // Freeze once the step moves the points by less than half the robust sigma (the inlier
+        // classification no longer changes materially), or after half the iterations.
+        const double motion = s.omega.norm() * ref.radius + s.v.norm();
+        if (motion > 0.5 * stats.sigma && it <= o.maxIterations / 2) return s;
         stage = Stage::LeastSquares;
-        for (int i = 0; i < n; ++i) {
-          const double a = std::abs(e.r[i]);
-          inlier[i] = a <= stats.trim && a <= o.inlierCutoff * stats.sigma;
-        }
+        freeze();
       }
       for (int i = 0; i < n; ++i) w[i] = inlier[i] ? 1.0 : 0.0;
       return solveStep(e, w, ref.radius, o.threads);
@@ -667,12 +615,7 @@ RegistrationResult registerSurface(const SurfaceQuery& reference, const Eigen::M
   // --- statistics from the last evaluation.
   res.transform = G.inverse();
   res.residuals = e.r;
-  if (stage == Stage::Robust) {  // stopped before freezing (too few points / iterations)
-    for (int i = 0; i < n; ++i) {
-      const double a = std::abs(e.r[i]);
-      inlier[i] = a <= stats.trim && a <= o.inlierCutoff * stats.sigma;
-    }
-  }
+  if (stage == Stage::Robust) freeze();  // stopped before freezing
   res.inliers = inlier;
   res.sigmaMm = robustStats(e.r, o, scratch).sigma;
   int count = 0;
@@ -701,6 +644,118 @@ RegistrationResult registerSurface(const SurfaceQuery& reference, const Eigen::M
       res.status = Status::NoConvergence;
       res.message = detail::concat("registration: no convergence after ", o.maxIterations, " iterations");
     }
+  }
+}
+
+}  // namespace
+
+RegistrationResult registerSurface(const SurfaceQuery& reference, const Eigen::MatrixX3d& points,
+                                   const RegistrationOptions& options) {
+  validate(reference, points, options);
+  const RegistrationOptions& o = options;
+  const int n = static_cast<int>(points.rows());
+
+  Reference ref(reference);
+  surfaceMoments(reference.tessellation().mesh, ref.centroid, ref.covariance);
+  ref.radius = std::max(robustRadius(ref.vertices), 1e-9);
+  const double pointRadius = robustRadius(points);
+  if (pointRadius > o.maxScaleRatio * ref.radius)
+    CARPUS_THROW_INPUT("registration: the points are far larger than the reference surface (robust radius ",
+                       pointRadius, " mm vs ", ref.radius, " mm, ratio ", pointRadius / ref.radius,
+                       " > maxScaleRatio ", o.maxScaleRatio, "): wrong units or the wrong surface?");
+
+  if (o.initialTransform) {
+    RegistrationResult res;
+    res.startsTried = 1;
+    refine(ref, points, o.initialTransform->inverse(), o, res);
+    return res;
+  }
+
+  // --- 1. principal-axes starts, scored on a subsample after a few coarse iterations.
+  // G maps the points onto the reference.
+  std::vector<double> scratch;
+  Evaluation e;
+  const double coarseRot = 1e-4, coarseTrans = 1e-3 * ref.radius;
+  const Eigen::Vector3d mu = points.colwise().mean().transpose();
+  const Eigen::MatrixX3d centred = points.rowwise() - mu.transpose();
+  const Eigen::Matrix3d cov = centred.transpose() * centred / static_cast<double>(n);
+  const Eigen::Matrix3d Ep = principalAxes(cov), Es = principalAxes(ref.covariance);
+  const Eigen::MatrixX3d sub = stridedSubsample(points, o.startSamples);
+  struct Start {
+    RigidTransform G;
+    double score = kInf;  // trimmed RMS on the subsample, then after refinement on all points
+    int iterations = 0;
+    bool refined = false;
+    RegistrationResult result;
+  };
+  std::vector<Start> starts;
+  for (int s1 = 1; s1 >= -1; s1 -= 2)
+    for (int k = 0; k < o.rollStarts; ++k) {
+      const double phi = 2 * kPi * k / o.rollStarts;
+      Eigen::Matrix3d roll;
+      roll << 1, 0, 0, 0, std::cos(phi), -std::sin(phi), 0, std::sin(phi), std::cos(phi);
+      const Eigen::Matrix3d F = Eigen::Vector3d(s1, 1, s1).asDiagonal();
+      const Eigen::Matrix3d R0 = Es * roll * F * Ep.transpose();
+      Start st;
+      st.G = RigidTransform{R0, ref.centroid - R0 * mu};
+      st.iterations = coarseIcp(ref, sub, st.G, o.startIterations, coarseRot, coarseTrans, o, e, scratch);
+      evaluateCoarse(ref, sub, st.G, o.threads, e);
+      st.score = trimmedRms(e.r, o.trimFraction, scratch);
+      starts.push_back(st);
+    }
+  auto distinct = [&](const RigidTransform& a, const RigidTransform& b) {
+    return rotationDifference(a, b) > degToRad(2.0) || (a.apply(mu) - b.apply(mu)).norm() > 0.1 * ref.radius;
+  };
+  // Distinct solutions: greedy clustering in order of score; representatives in `reps`.
+  auto cluster = [&]() {
+    std::vector<int> order(starts.size());
+    std::iota(order.begin(), order.end(), 0);
+    std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return starts[a].score < starts[b].score; });
+    std::vector<int> reps;
+    for (int i : order) {
+      bool isNew = true;
+      for (int r : reps)
+        if (!distinct(starts[i].G, starts[r].G)) {
+          isNew = false;
+          break;
+        }
+      if (isNew) reps.push_back(i);
+    }
+    return reps;
+  };
+  std::vector<int> reps = cluster();
+  // --- 2.-4. refine the best start, and every distinct solution whose start score is within
+  // refineRatio of the best (a near-tie at the start stage, where the coarse scores are not decisive).
+  const double bestStartScore = starts[reps[0]].score;
+  for (int r : reps)
+    if (r == reps[0] || starts[r].score <= o.refineRatio * bestStartScore) {
+      Start& st = starts[r];
+      st.result.coarseIterations = st.iterations;
+      refine(ref, points, st.G, o, st.result);
+      st.refined = true;
+      st.G = st.result.transform.inverse();
+      st.score = trimmedRms(st.result.residuals, o.trimFraction, scratch);
+    }
+  int refinedCount = 0;
+  for (const Start& st : starts) refinedCount += st.refined;
+  if (refinedCount > 1) reps = cluster();  // refined scores replace the start scores
+  // The best refined solution (refined scores are never above their start scores in practice, but
+  // pick among refined ones explicitly).
+  int bestIdx = -1;
+  for (int r : reps)
+    if (starts[r].refined && (bestIdx < 0 || starts[r].score < starts[bestIdx].score)) bestIdx = r;
+  RegistrationResult res = starts[bestIdx].result;
+  res.startsTried = static_cast<int>(starts.size());
+  res.refinedStarts = refinedCount;
+  res.distinctSolutions = static_cast<int>(reps.size());
+  res.bestStartRmsMm = starts[bestIdx].score;
+  double second = kInf;
+  for (int r : reps)
+    if (r != bestIdx) second = std::min(second, starts[r].score);
+  if (second < kInf) {
+    res.secondStartRmsMm = second;
+    res.ambiguityGapMm = second - res.bestStartRmsMm;
+    res.ambiguity = second > 0 ? std::min(1.0, res.bestStartRmsMm / second) : 1.0;
   }
   return res;
 }

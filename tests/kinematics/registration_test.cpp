@@ -12,6 +12,7 @@
 #include <algorithm>
 #include <cmath>
 #include <iostream>
+#include <limits>
 #include <random>
 #include <vector>
 
@@ -180,7 +181,7 @@ TEST(Registration, RecoversRandomMotionsFromCtScans) {
     EXPECT_LT(e.rotationDeg, 0.1) << "trial " << trial;
     EXPECT_LT(e.translationMm, 0.05) << "trial " << trial;
     EXPECT_LT(r.rmsMm, 0.03) << "trial " << trial;
-    EXPECT_EQ(r.startsTried, 4);
+    EXPECT_EQ(r.startsTried, 8);
     worstRot = std::max(worstRot, e.rotationDeg);
     worstTrans = std::max(worstTrans, e.translationMm);
     worstPoint = std::max(worstPoint, e.maxPointMm);
@@ -192,4 +193,279 @@ TEST(Registration, RecoversRandomMotionsFromCtScans) {
   RecordProperty("worst_translation_mm", std::to_string(worstTrans));
   // The L shape has no symmetry: no other start reaches a fit nearly as good.
   EXPECT_LT(worstAmbiguity, 0.5);
+}
+
+// More random motions, pass/fail only: the principal-axes multi-start must find the right basin for
+// every one (with rollStarts = 2, i.e. only the 4 sign choices, 2 of these 40 scans end in the wrong
+// basin, see docs/kinematics.md).
+TEST(Registration, MultiStartFindsTheRightPoseForManyScans) {
+  std::mt19937 rng(5);
+  const ScanOptions so;
+  const int trials = 40;
+  int failures = 0;
+  double worstRot = 0, worstTrans = 0;
+  for (int trial = 0; trial < trials; ++trial) {
+    const ck::RigidTransform truth = randomMotion(rng, 40.0, 10.0);
+    const Eigen::MatrixX3d P = ctScan(lQuery(), lFine(), truth, so, rng);
+    const ck::RegistrationResult r = ck::registerSurface(lQuery(), P);
+    const Errors e = errors(r.transform, truth, lFine().mesh.vertices);
+    if (e.rotationDeg > 0.1 || e.translationMm > 0.05) {
+      ++failures;
+      ADD_FAILURE() << "trial " << trial << ": error " << e.rotationDeg << " deg, " << e.translationMm
+                    << " mm, rms " << r.rmsMm << ", ambiguity " << r.ambiguity;
+    }
+    worstRot = std::max(worstRot, e.rotationDeg);
+    worstTrans = std::max(worstTrans, e.translationMm);
+  }
+  std::cout << trials << " scans: " << failures << " failures; worst rotation " << worstRot << " deg, translation "
+            << worstTrans << " mm\n";
+}
+
+// Without noise the registration is exact: smooth closest points and convergence to 1e-7 rad / 1e-6 mm.
+TEST(Registration, NoiseFreeScanIsRecoveredExactly) {
+  std::mt19937 rng(11);
+  ScanOptions so;
+  so.noiseMm = 0;
+  const ck::RigidTransform truth = randomMotion(rng, 40.0, 10.0);
+  const Eigen::MatrixX3d P = ctScan(lQuery(), lFine(), truth, so, rng);
+  const ck::RegistrationResult r = ck::registerSurface(lQuery(), P);
+  const Errors e = errors(r.transform, truth, lFine().mesh.vertices);
+  std::cout << "noise-free: error " << e.rotationDeg << " deg, " << e.translationMm << " mm, max over the bone "
+            << e.maxPointMm << " mm, rms " << r.rmsMm << " mm\n";
+  EXPECT_EQ(r.status, carpus::Status::Success) << r.message;
+  EXPECT_LT(e.maxPointMm, 1e-6);
+  EXPECT_LT(r.rmsMm, 1e-6);
+  EXPECT_LT(r.maxMm, 1e-6);
+}
+
+TEST(Registration, OutliersAreRejectedByTheRobustWeights) {
+  std::mt19937 rng(77);
+  ScanOptions so;
+  so.outlierFraction = 0.05;
+  double worstRot = 0, worstTrans = 0;
+  for (int trial = 0; trial < 4; ++trial) {
+    const ck::RigidTransform truth = randomMotion(rng, 40.0, 10.0);
+    const Eigen::MatrixX3d P = ctScan(lQuery(), lFine(), truth, so, rng);
+    const int nOutliers = static_cast<int>(P.rows()) - static_cast<int>(std::lround(P.rows() / 1.05));
+    const ck::RegistrationResult r = ck::registerSurface(lQuery(), P);
+    const Errors e = errors(r.transform, truth, lFine().mesh.vertices);
+    EXPECT_EQ(r.status, carpus::Status::Success) << r.message;
+    EXPECT_LT(e.rotationDeg, 0.1);
+    EXPECT_LT(e.translationMm, 0.05);
+    EXPECT_LT(r.rmsMm, 0.03);
+    // The outliers are the last rows; those far from the surface are not inliers.
+    int farOutliers = 0, farInliers = 0;
+    for (Eigen::Index i = P.rows() - nOutliers; i < P.rows(); ++i)
+      if (std::abs(r.residuals[i]) > 0.2) {
+        ++farOutliers;
+        farInliers += r.inliers[static_cast<std::size_t>(i)];
+      }
+    EXPECT_GT(farOutliers, nOutliers / 2);
+    EXPECT_EQ(farInliers, 0);
+    EXPECT_LT(r.inlierFraction, 0.91);  // trimmed to the best 90% (ceil), the outliers among the rest
+    worstRot = std::max(worstRot, e.rotationDeg);
+    worstTrans = std::max(worstTrans, e.translationMm);
+  }
+  std::cout << "5% outliers: worst rotation " << worstRot << " deg, translation " << worstTrans << " mm\n";
+}
+
+TEST(Registration, GivenInitialPose) {
+  std::mt19937 rng(3);
+  const ck::RigidTransform truth = randomMotion(rng, 40.0, 10.0);
+  const Eigen::MatrixX3d P = ctScan(lQuery(), lFine(), truth, ScanOptions{}, rng);
+  ck::RegistrationOptions o;
+  // 8 degrees and 3 mm off.
+  o.initialTransform =
+      ck::RigidTransform{ck::rotationFromAngleAxis(Eigen::Vector3d(1, -2, 0.5), ck::degToRad(8.0)),
+                         Eigen::Vector3d(3, 0, 0)} * truth;
+  const ck::RegistrationResult r = ck::registerSurface(lQuery(), P, o);
+  const Errors e = errors(r.transform, truth, lFine().mesh.vertices);
+  EXPECT_EQ(r.status, carpus::Status::Success) << r.message;
+  EXPECT_EQ(r.startsTried, 1);
+  EXPECT_EQ(r.ambiguity, 0);
+  EXPECT_LT(e.rotationDeg, 0.1);
+  EXPECT_LT(e.translationMm, 0.05);
+  // The same optimum as from the principal-axes start, to the convergence tolerance (same inliers
+  // aside: the frozen inlier sets may differ by points at the trimming threshold).
+  const ck::RegistrationResult r2 = ck::registerSurface(lQuery(), P);
+  EXPECT_LT(errors(r2.transform, r.transform, lFine().mesh.vertices).maxPointMm, 0.01);
+
+  // A non-rigid initial transform is an input error.
+  o.initialTransform->rotation(0, 0) += 0.01;
+  EXPECT_THROW(ck::registerSurface(lQuery(), P, o), carpus::InvalidInput);
+}
+
+// The result is the least-squares optimum of the true distances of the inliers: the gradient of
+// sum d_i^2 with respect to a rigid motion of the points vanishes.
+TEST(Registration, ResultIsTheLeastSquaresOptimumOfTheInlierDistances) {
+  std::mt19937 rng(21);
+  const ck::RigidTransform truth = randomMotion(rng, 30.0, 5.0);
+  const Eigen::MatrixX3d P = ctScan(lQuery(), lFine(), truth, ScanOptions{}, rng);
+  const ck::RegistrationResult r = ck::registerSurface(lQuery(), P);
+  ASSERT_EQ(r.status, carpus::Status::Success) << r.message;
+  const Eigen::MatrixX3d Q = r.transform.inverse().applyToRows(P);  // onto the reference
+  const std::vector<carpus::ClosestPoint> cps = lQuery().closestPoints(Q);
+  const Eigen::Vector3d c = Q.colwise().mean().transpose();
+  Eigen::Matrix<double, 6, 1> grad = Eigen::Matrix<double, 6, 1>::Zero();
+  double sum2 = 0;
+  int count = 0;
+  for (Eigen::Index i = 0; i < Q.rows(); ++i) {
+    const carpus::ClosestPoint& cp = cps[static_cast<std::size_t>(i)];
+    EXPECT_NEAR(cp.signedDistance, r.residuals[i], 1e-5);
+    if (!r.inliers[static_cast<std::size_t>(i)]) continue;
+    const Eigen::Vector3d x = Q.row(i).transpose() - c;
+    grad.head<3>() += cp.signedDistance * x.cross(cp.normal);
+    grad.tail<3>() += cp.signedDistance * cp.normal;
+    sum2 += cp.signedDistance * cp.signedDistance;
+    ++count;
+  }
+  const double rms = std::sqrt(sum2 / count);
+  EXPECT_NEAR(rms, r.rmsMm, 1e-6);
+  // Relative to the size of a single term (rms * count * lever), the gradient is at rounding level of
+  // the convergence tolerance.
+  const double lever = 10.0;
+  std::cout << "gradient at the optimum: rotation " << grad.head<3>().norm() << " mm^2, translation "
+            << grad.tail<3>().norm() << " mm (rms " << rms << " mm, " << count << " inliers)\n";
+  EXPECT_LT(grad.head<3>().norm(), 1e-4 * rms * count * lever);
+  EXPECT_LT(grad.tail<3>().norm(), 1e-4 * rms * count);
+}
+
+TEST(Registration, ResultsDoNotDependOnTheThreadCount) {
+  std::mt19937 rng(8);
+  ScanOptions so;
+  so.outlierFraction = 0.05;
+  const ck::RigidTransform truth = randomMotion(rng, 40.0, 10.0);
+  const Eigen::MatrixX3d P = ctScan(lQuery(), lFine(), truth, so, rng);
+  ck::RegistrationOptions o1, o2;
+  o1.threads = 1;
+  o2.threads = 2;
+  const ck::RegistrationResult a = ck::registerSurface(lQuery(), P, o1);
+  const ck::RegistrationResult b = ck::registerSurface(lQuery(), P, o2);
+  EXPECT_TRUE(a.transform.rotation == b.transform.rotation);
+  EXPECT_TRUE(a.transform.translation == b.transform.translation);
+  EXPECT_EQ(a.rmsMm, b.rmsMm);
+  EXPECT_EQ(a.iterations, b.iterations);
+  EXPECT_EQ(a.inliers, b.inliers);
+}
+
+// A symmetric bone (2 x 1 x 1 box: 8 proper symmetries) fits equally well in several poses: the
+// result is one of them, and the ambiguity report says so.
+TEST(Registration, SymmetricBoneIsReportedAmbiguous) {
+  const SurfaceQuery Q(boxBone());
+  const carpus::Tessellation fine = carpus::tessellate(boxBone(), 12);
+  std::mt19937 rng(4);
+  const ck::RigidTransform truth = randomMotion(rng, 40.0, 10.0);
+  const Eigen::MatrixX3d P = ctScan(Q, fine, truth, ScanOptions{}, rng);
+  const ck::RegistrationResult r = ck::registerSurface(Q, P);
+  std::cout << "symmetric box: ambiguity " << r.ambiguity << ", gap " << r.ambiguityGapMm << " mm, "
+            << r.distinctSolutions << " distinct solutions of " << r.startsTried << " starts, " << r.refinedStarts
+            << " refined; rms " << r.rmsMm << " mm; rotation error "
+            << errors(r.transform, truth, fine.mesh.vertices).rotationDeg << " deg\n";
+  EXPECT_EQ(r.status, carpus::Status::Success) << r.message;
+  EXPECT_LT(r.rmsMm, 0.03);  // a correct fit in one of the symmetric poses
+  EXPECT_GE(r.distinctSolutions, 2);
+  EXPECT_GT(r.ambiguity, 0.8);
+  EXPECT_LT(r.ambiguityGapMm, 0.01);
+}
+
+// Open surface (a tube closed at one end): points beyond the open rim have their foot on the
+// boundary, where the distance's gradient is the direction from the foot (not the normal).
+TEST(Registration, OpenSurfaceWithBoundary) {
+  carpus::PolygonMesh m = carpus::test::tubeMesh(6, 3, 8.0, 24.0);
+  m.vertices.col(0) *= 1.3;  // elliptic cross-section: no rotational symmetry about the axis
+  m.vertices(0, 1) += 2.0;   // and a bump, so that no half-turn maps it to itself
+  const ManifoldSurface S = ManifoldSurface::fromGenerator(carpus::test::poly(m));
+  const SurfaceQuery Q(S);
+  const carpus::Tessellation fine = carpus::tessellate(S, 12);
+  std::mt19937 rng(6);
+  ScanOptions so;
+  so.removeFraction = 0.1;
+  const ck::RigidTransform truth = randomMotion(rng, 20.0, 5.0);
+  Eigen::MatrixX3d P = ctScan(Q, fine, truth, so, rng);
+  const ck::RegistrationResult r = ck::registerSurface(Q, P);
+  const Errors e = errors(r.transform, truth, fine.mesh.vertices);
+  std::cout << "open tube: error " << e.rotationDeg << " deg, " << e.translationMm << " mm, rms " << r.rmsMm
+            << " mm, ambiguity " << r.ambiguity << "\n";
+  EXPECT_EQ(r.status, carpus::Status::Success) << r.message;
+  EXPECT_LT(e.rotationDeg, 0.1);
+  EXPECT_LT(e.translationMm, 0.05);
+}
+
+TEST(Registration, BadInput) {
+  std::mt19937 rng(9);
+  const ck::RigidTransform truth = randomMotion(rng, 20.0, 5.0);
+  Eigen::MatrixX3d P = ctScan(lQuery(), lFine(), truth, ScanOptions{}, rng);
+
+  // A NaN row is named.
+  Eigen::MatrixX3d bad = P;
+  bad(17, 1) = std::numeric_limits<double>::quiet_NaN();
+  try {
+    ck::registerSurface(lQuery(), bad);
+    FAIL() << "no exception";
+  } catch (const carpus::InvalidInput& e) {
+    EXPECT_THAT(e.what(), HasSubstr("row 17"));
+    EXPECT_THAT(e.what(), HasSubstr("nan"));
+  }
+  bad(17, 1) = std::numeric_limits<double>::infinity();
+  EXPECT_THROW(ck::registerSurface(lQuery(), bad), carpus::InvalidInput);
+
+  // Empty and too few points.
+  try {
+    ck::registerSurface(lQuery(), Eigen::MatrixX3d(0, 3));
+    FAIL() << "no exception";
+  } catch (const carpus::InvalidInput& e) {
+    EXPECT_THAT(e.what(), HasSubstr("at least 6 points"));
+    EXPECT_THAT(e.what(), HasSubstr("got 0"));
+  }
+  EXPECT_THROW(ck::registerSurface(lQuery(), P.topRows(5)), carpus::InvalidInput);
+  // 6 points are accepted (the result may be poor, but it is a result).
+  const ck::RegistrationResult six = ck::registerSurface(lQuery(), P.topRows(6));
+  EXPECT_TRUE(six.transform.rotation.allFinite());
+  EXPECT_TRUE(six.transform.translation.allFinite());
+
+  // Points in micrometres (x 1000): far larger than the surface.
+  try {
+    ck::registerSurface(lQuery(), P * 1000.0);
+    FAIL() << "no exception";
+  } catch (const carpus::InvalidInput& e) {
+    EXPECT_THAT(e.what(), HasSubstr("far larger than the reference surface"));
+  }
+  // Far away but the right size is fine (the principal-axes start aligns centroids).
+  const Eigen::MatrixX3d far = P.rowwise() + Eigen::RowVector3d(1e4, -2e4, 5e3);
+  const ck::RegistrationResult rf = ck::registerSurface(lQuery(), far);
+  EXPECT_EQ(rf.status, carpus::Status::Success) << rf.message;
+  EXPECT_LT((rf.transform.translation - truth.translation - Eigen::Vector3d(1e4, -2e4, 5e3)).norm(), 0.05);
+
+  // Bad options.
+  auto expectOptionError = [&](auto set, const char* what) {
+    ck::RegistrationOptions o;
+    set(o);
+    try {
+      ck::registerSurface(lQuery(), P, o);
+      ADD_FAILURE() << "no exception for " << what;
+    } catch (const carpus::InvalidInput& e) {
+      EXPECT_THAT(e.what(), HasSubstr(what));
+    }
+  };
+  expectOptionError([](ck::RegistrationOptions& o) { o.trimFraction = 0; }, "trimFraction");
+  expectOptionError([](ck::RegistrationOptions& o) { o.trimFraction = 1.5; }, "trimFraction");
+  expectOptionError([](ck::RegistrationOptions& o) { o.rollStarts = 0; }, "rollStarts");
+  expectOptionError([](ck::RegistrationOptions& o) { o.maxIterations = 0; }, "maxIterations");
+  expectOptionError([](ck::RegistrationOptions& o) { o.minSigmaMm = 0; }, "minSigmaMm");
+  expectOptionError([](ck::RegistrationOptions& o) { o.refineRatio = 0.5; }, "refineRatio");
+  expectOptionError([](ck::RegistrationOptions& o) { o.rotationTolerance = -1; }, "rotationTolerance");
+}
+
+TEST(Registration, IterationLimitIsReported) {
+  std::mt19937 rng(10);
+  const ck::RigidTransform truth = randomMotion(rng, 30.0, 5.0);
+  const Eigen::MatrixX3d P = ctScan(lQuery(), lFine(), truth, ScanOptions{}, rng);
+  ck::RegistrationOptions o;
+  o.maxIterations = 1;
+  const ck::RegistrationResult r = ck::registerSurface(lQuery(), P, o);
+  EXPECT_EQ(r.status, carpus::Status::NoConvergence);
+  EXPECT_THAT(r.message, HasSubstr("no convergence"));
+  EXPECT_EQ(r.iterations, 1);
+  // The last iterate is still returned and already close.
+  EXPECT_LT(errors(r.transform, truth, lFine().mesh.vertices).rotationDeg, 0.5);
 }

@@ -56,10 +56,14 @@ struct RegistrationOptions {
   std::optional<RigidTransform> initialTransform;
   /// Principal-axes starts: for each of the two directions of the long axis, `rollStarts` rotations
   /// about it, equally spaced over 360 degrees. 2 gives the 4 right-handed sign choices of the axes;
-  /// 4 adds the 90-degree rolls (second and third axes swapped); >= 1.
-  int rollStarts = 2;
-  int startSamples = 400;     ///< points (evenly strided subsample) used to score each start
-  int startIterations = 15;   ///< coarse iterations per start before scoring
+  /// 4 (default) adds the 90-degree rolls (second and third axes swapped, as partial scans often
+  /// have them); >= 1.
+  int rollStarts = 4;
+  int startSamples = 300;     ///< points (evenly strided subsample) used to score each start
+  int startIterations = 15;   ///< max coarse iterations per start before scoring (stops at convergence)
+  /// Every distinct start solution whose score is within this factor of the best one is refined to
+  /// the end (all stages); the lowest final trimmed RMS wins. 1 refines only the best start.
+  double refineRatio = 1.5;
 
   // --- robust weighting
   double trimFraction = 0.9;  ///< trimmed ICP: the best fraction of the points is used, in (0, 1]
@@ -71,6 +75,7 @@ struct RegistrationOptions {
 
   // --- iterations and convergence
   int maxCoarseIterations = 40;  ///< coarse ICP iterations (tessellation-vertex planes) after the starts
+  int coarseSamples = 1500;      ///< points (evenly strided subsample) used by those coarse iterations
   int maxIterations = 50;        ///< smooth-surface iterations (robust + least-squares stages)
   /// Convergence: the last step rotates by less than rotationTolerance (rad) and moves the points'
   /// centroid by less than translationTolerance (mm).
@@ -103,17 +108,19 @@ struct RegistrationResult {
   Status status = Status::Success;
   std::string message;        ///< what went wrong when status != Success
   int startsTried = 0;        ///< 1 for a given initial transform
+  int refinedStarts = 1;      ///< starts refined to the end (see refineRatio)
   /// Distinct local optima among the starts (solutions more than 2 degrees or 0.1 reference radii
   /// apart); 1 when all starts agreed.
   int distinctSolutions = 1;
-  /// Trimmed RMS (mm, on the start subsample, after the start iterations) of the best start and of
-  /// the best start that reached a distinct solution (0 when there is none).
+  /// Trimmed RMS (mm; RMS of the best trimFraction of |residual|) of the chosen solution and of the best
+  /// distinct other solution (0 when there is none). Refined solutions are scored on all points after
+  /// refinement; the others on the start subsample after startIterations coarse iterations.
   double bestStartRmsMm = 0;
   double secondStartRmsMm = 0;
   /// secondStartRmsMm - bestStartRmsMm (mm; 0 when there is no distinct second solution).
   double ambiguityGapMm = 0;
   /// bestStartRmsMm / secondStartRmsMm in [0, 1]: near 1 two different poses fit about equally well
-  /// (near-symmetric bone, check the result); 0 when no start reached a distinct solution.
+  /// (near-symmetric bone or scan, check the result); 0 when no start reached a distinct solution.
   double ambiguity = 0;
   /// Signed distance of every point to T(surface), mm (positive outside), and the final inlier flags.
   Eigen::VectorXd residuals;
