@@ -398,3 +398,27 @@ TEST_F(CliTest, PhantomFitDistancePipeline) {
   expectFailure(carpus("fit few.xyz -g ph/generator.obj -o x.surface"), 1, {"at least 20"});
   EXPECT_FALSE(fs::exists(dir_ / "x.surface"));
 }
+
+TEST_F(CliTest, ConvertBetweenFormats) {
+  const std::string real = std::string(CARPUS_SHARED_DATA_DIR) + "/manske-carpal/ControlSample1_R_Lunate_Mesh.vtk";
+  std::string input = kGenerators + "genus2.obj";
+  long vertices = objCounts(input).vertices, faces = objCounts(input).faces;
+  if (fs::exists(real)) {  // the real bone: 9988 vertices, 19972 triangles (SOURCE.md)
+    input = real;
+    vertices = 9988;
+    faces = 19972;
+  }
+  const json a = carpusJson("convert " + quote(input) + " bone.ply");
+  EXPECT_EQ(a["vertices"].get<long>(), vertices);
+  EXPECT_EQ(a["faces"].get<long>(), faces);
+  const json b = carpusJson("convert bone.ply bone.vtk --vtk-binary");
+  EXPECT_EQ(b["faces"].get<long>(), faces);
+  const json c = carpusJson("convert bone.vtk bone.xyz");
+  EXPECT_EQ(c["vertices"].get<long>(), vertices);
+  EXPECT_EQ(countLines(readText(dir_ / "bone.xyz")), vertices);
+  expectFailure(carpus("convert bone.ply bone.abc"), 2, {"bone.abc", "unsupported output format"});
+  EXPECT_FALSE(fs::exists(dir_ / "bone.abc"));
+  writeFile("broken.ply", "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nend_header\n1\n");
+  expectFailure(carpus("convert broken.ply out.obj"), 1, {"broken.ply"});
+  EXPECT_FALSE(fs::exists(dir_ / "out.obj"));
+}
