@@ -7,7 +7,6 @@
 
 #include <Eigen/Dense>
 #include <algorithm>
-#include <cstdlib>
 #include <random>
 
 #include "bench_shapes.h"
@@ -99,11 +98,23 @@ void BM_RegisterPrincipalAxes(benchmark::State& state) {
   const Setup& s = setup();
   ck::RegistrationOptions o;
   o.threads = 1;
-  if (const char* v = std::getenv("SI")) o.startIterations = std::atoi(v);
-  if (const char* v = std::getenv("SS")) o.startSamples = std::atoi(v);
   ck::RegistrationResult r;
   for (auto _ : state) {
     r = ck::registerSurface(s.query, s.points, o);
+    benchmark::DoNotOptimize(r.transform);
+  }
+  report(state, r);
+}
+
+// The same with the per-surface preprocessing (kd-tree, moments) done once, as for a motion series.
+void BM_RegisterPrincipalAxesReusedReference(benchmark::State& state) {
+  const Setup& s = setup();
+  const ck::RegistrationReference reference(s.query);
+  ck::RegistrationOptions o;
+  o.threads = 1;
+  ck::RegistrationResult r;
+  for (auto _ : state) {
+    r = ck::registerSurface(reference, s.points, o);
     benchmark::DoNotOptimize(r.transform);
   }
   report(state, r);
@@ -127,5 +138,6 @@ void BM_RegisterGivenPose(benchmark::State& state) {
 }  // namespace
 
 BENCHMARK(BM_RegisterPrincipalAxes)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_RegisterPrincipalAxesReusedReference)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_RegisterGivenPose)->Unit(benchmark::kMillisecond);
 BENCHMARK_MAIN();

@@ -10,6 +10,7 @@
 #include <array>
 #include <cmath>
 #include <limits>
+#include <memory>
 #include <numeric>
 #include <vector>
 
@@ -252,7 +253,7 @@ RobustStats robustStats(const Eigen::VectorXd& r, const RegistrationOptions& o, 
   RobustStats s;
   std::nth_element(scratch.begin(), scratch.begin() + n / 2, scratch.end());
   s.sigma = std::max(1.4826 * scratch[n / 2], o.minSigmaMm);
-  const std::size_t keep = std::min(n, std::max<std::size_t>(1, static_cast<std::size_t>(std::ceil(o.trimFraction * n))));
+  const std::size_t keep = std::min(n, std::max<std::size_t>(1, static_cast<std::size_t>(std::ceil(o.trimFraction * static_cast<double>(n)))));
   if (keep < n) {
     std::nth_element(scratch.begin(), scratch.begin() + (keep - 1), scratch.end());
     s.trim = scratch[keep - 1];
@@ -291,7 +292,7 @@ double trimmedRms(const Eigen::VectorXd& r, double trimFraction, std::vector<dou
   const std::size_t n = static_cast<std::size_t>(r.size());
   scratch.resize(n);
   for (std::size_t i = 0; i < n; ++i) scratch[i] = r[static_cast<Eigen::Index>(i)] * r[static_cast<Eigen::Index>(i)];
-  const std::size_t keep = std::min(n, std::max<std::size_t>(1, static_cast<std::size_t>(std::ceil(trimFraction * n))));
+  const std::size_t keep = std::min(n, std::max<std::size_t>(1, static_cast<std::size_t>(std::ceil(trimFraction * static_cast<double>(n)))));
   std::nth_element(scratch.begin(), scratch.begin() + (keep - 1), scratch.end());
   double s = 0;
   for (std::size_t i = 0; i < keep; ++i) s += scratch[i];
@@ -490,8 +491,7 @@ CheckResult globalCheck(const Reference& ref, GlobalCheck mode, int threads, Eva
 
 std::string fmt3(const Eigen::RowVector3d& x) { return detail::concat(x[0], ", ", x[1], ", ", x[2]); }
 
-void validate(const SurfaceQuery& reference, const Eigen::MatrixX3d& points, const RegistrationOptions& o) {
-  (void)reference;
+void validate(const Eigen::MatrixX3d& points, const RegistrationOptions& o) {
   if (points.rows() < 6)
     CARPUS_THROW_INPUT("registration: needs at least 6 points (6 degrees of freedom), got ", points.rows());
   for (Eigen::Index i = 0; i < points.rows(); ++i)
@@ -649,15 +649,33 @@ void refine(const Reference& ref, const Eigen::MatrixX3d& points, RigidTransform
 
 }  // namespace
 
+struct RegistrationReference::Impl {
+  Reference ref;
+  explicit Impl(const SurfaceQuery& q) : ref(q) {
+    surfaceMoments(q.tessellation().mesh, ref.centroid, ref.covariance);
+    ref.radius = std::max(robustRadius(ref.vertices), 1e-9);
+  }
+};
+
+RegistrationReference::RegistrationReference(const SurfaceQuery& query) : impl_(std::make_unique<Impl>(query)) {}
+RegistrationReference::~RegistrationReference() = default;
+RegistrationReference::RegistrationReference(RegistrationReference&&) noexcept = default;
+RegistrationReference& RegistrationReference::operator=(RegistrationReference&&) noexcept = default;
+const SurfaceQuery& RegistrationReference::query() const { return impl_->ref.query; }
+double RegistrationReference::robustRadiusMm() const { return impl_->ref.radius; }
+
 RegistrationResult registerSurface(const SurfaceQuery& reference, const Eigen::MatrixX3d& points,
                                    const RegistrationOptions& options) {
-  validate(reference, points, options);
+  validate(points, options);
+  return registerSurface(RegistrationReference(reference), points, options);
+}
+
+RegistrationResult registerSurface(const RegistrationReference& reference, const Eigen::MatrixX3d& points,
+                                   const RegistrationOptions& options) {
+  validate(points, options);
   const RegistrationOptions& o = options;
   const int n = static_cast<int>(points.rows());
-
-  Reference ref(reference);
-  surfaceMoments(reference.tessellation().mesh, ref.centroid, ref.covariance);
-  ref.radius = std::max(robustRadius(ref.vertices), 1e-9);
+  const Reference& ref = reference.impl_->ref;
   const double pointRadius = robustRadius(points);
   if (pointRadius > o.maxScaleRatio * ref.radius)
     CARPUS_THROW_INPUT("registration: the points are far larger than the reference surface (robust radius ",

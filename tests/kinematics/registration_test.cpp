@@ -348,6 +348,29 @@ TEST(Registration, ResultsDoNotDependOnTheThreadCount) {
   EXPECT_EQ(a.inliers, b.inliers);
 }
 
+// One RegistrationReference for a series of scans gives the same results as the one-call form, and
+// the exact global check of every point (GlobalCheck::All) agrees with the default check.
+TEST(Registration, ReusedReferenceAndGlobalCheckAll) {
+  const ck::RegistrationReference reference(lQuery());
+  EXPECT_GT(reference.robustRadiusMm(), 5.0);
+  EXPECT_LT(reference.robustRadiusMm(), 15.0);
+  std::mt19937 rng(12);
+  for (int position = 0; position < 3; ++position) {
+    const ck::RigidTransform truth = randomMotion(rng, 40.0, 10.0);
+    const Eigen::MatrixX3d P = ctScan(lQuery(), lFine(), truth, ScanOptions{}, rng);
+    const ck::RegistrationResult a = ck::registerSurface(reference, P);
+    const ck::RegistrationResult b = ck::registerSurface(lQuery(), P);
+    EXPECT_TRUE(a.transform.rotation == b.transform.rotation);
+    EXPECT_TRUE(a.transform.translation == b.transform.translation);
+    ck::RegistrationOptions all;
+    all.globalCheck = ck::GlobalCheck::All;
+    const ck::RegistrationResult c = ck::registerSurface(reference, P, all);
+    EXPECT_EQ(c.status, carpus::Status::Success) << c.message;
+    EXPECT_GE(c.globalQueries, 2 * P.rows());  // first and last smooth iterations
+    EXPECT_LT(errors(c.transform, a.transform, lFine().mesh.vertices).maxPointMm, 1e-5);
+  }
+}
+
 // A symmetric bone (2 x 1 x 1 box: 8 proper symmetries) fits equally well in several poses: the
 // result is one of them, and the ambiguity report says so.
 TEST(Registration, SymmetricBoneIsReportedAmbiguous) {

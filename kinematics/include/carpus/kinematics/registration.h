@@ -21,6 +21,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <memory>
 #include <optional>
 #include <string>
 #include <vector>
@@ -127,10 +128,41 @@ struct RegistrationResult {
   std::vector<char> inliers;
 };
 
+class RegistrationReference;
+
 /// Registers the reference surface to `points` (n x 3, mm): T with points ~ T(surface). Throws
 /// InvalidInput for fewer than 6 points, a non-finite row (named, 0-based), invalid options, a
 /// non-rigid initial transform, or points whose extent is more than maxScaleRatio times the surface's.
 RegistrationResult registerSurface(const SurfaceQuery& reference, const Eigen::MatrixX3d& points,
                                    const RegistrationOptions& options = {});
+
+/// The same with the per-surface preprocessing done once (registering one reference bone to many
+/// scans: a motion series).
+RegistrationResult registerSurface(const RegistrationReference& reference, const Eigen::MatrixX3d& points,
+                                   const RegistrationOptions& options = {});
+
+/// Per-surface data of the registration: a kd-tree over the SurfaceQuery's tessellation vertices (the
+/// coarse stage and the global checks), the area-weighted centroid and covariance of the tessellation
+/// (principal-axes starts) and its robust radius. Keeps a reference to `query`, which must outlive it.
+/// Immutable after construction: registrations may run concurrently.
+class RegistrationReference {
+ public:
+  explicit RegistrationReference(const SurfaceQuery& query);
+  ~RegistrationReference();
+  RegistrationReference(RegistrationReference&&) noexcept;
+  RegistrationReference& operator=(RegistrationReference&&) noexcept;
+  RegistrationReference(const RegistrationReference&) = delete;
+  RegistrationReference& operator=(const RegistrationReference&) = delete;
+
+  const SurfaceQuery& query() const;
+  /// Median distance of the tessellation vertices to their coordinate-wise median, mm.
+  double robustRadiusMm() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+  friend RegistrationResult registerSurface(const RegistrationReference&, const Eigen::MatrixX3d&,
+                                            const RegistrationOptions&);
+};
 
 }  // namespace carpus::kinematics
