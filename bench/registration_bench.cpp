@@ -1,5 +1,5 @@
 // Registration of a 5,000-point bone scan to its reference surface, one thread (goal: < 50 ms from the
-// principal-axes start). The bone: the default surface of an asymmetric 6-voxel generator (7 mm voxels,
+// principal-axes start). The bone: the default surface of an asymmetric 5-voxel generator (7 mm voxels,
 // about 21 x 14 x 14 mm, 88 quads); the scan: area-uniform points on the smooth surface moved by 30 degrees
 // and 8 mm, 0.02 mm Gaussian noise, 30% of the surface removed by a plane. Setup (surface, SurfaceQuery,
 // scan) is not timed.

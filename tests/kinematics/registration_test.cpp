@@ -196,7 +196,7 @@ TEST(Registration, RecoversRandomMotionsFromCtScans) {
 }
 
 // More random motions, pass/fail only: the principal-axes multi-start must find the right basin for
-// every one (with rollStarts = 2, i.e. only the 4 sign choices, 2 of these 40 scans end in the wrong
+// every one (with rollStarts = 2, i.e. only the 4 sign choices, 4 of these 40 scans end in the wrong
 // basin, see docs/kinematics.md).
 TEST(Registration, MultiStartFindsTheRightPoseForManyScans) {
   std::mt19937 rng(5);
