@@ -24,7 +24,7 @@ foreach(layer surface fit kinematics analysis apps)
     CARPUS_SHARED_DATA_DIR="${CARPUS_SHARED_DATA_DIR}"
     CARPUS_BINARY_DIR="${PROJECT_BINARY_DIR}")
   if(layer STREQUAL "apps")
-    target_link_libraries(carpus_${layer}_tests PRIVATE nlohmann_json::nlohmann_json GTest::gtest_main)
+    target_link_libraries(carpus_${layer}_tests PRIVATE nlohmann_json::nlohmann_json Eigen3::Eigen GTest::gtest_main)
     target_compile_definitions(carpus_${layer}_tests PRIVATE CARPUS_CLI="$<TARGET_FILE:carpus>")
     add_dependencies(carpus_${layer}_tests carpus)
   else()

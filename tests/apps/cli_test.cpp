@@ -6,11 +6,13 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <Eigen/Geometry>
 #include <algorithm>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <random>
 #include <nlohmann/json.hpp>
 #include <set>
 #include <sstream>
@@ -421,4 +423,156 @@ TEST_F(CliTest, ConvertBetweenFormats) {
   writeFile("broken.ply", "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nend_header\n1\n");
   expectFailure(carpus("convert broken.ply out.obj"), 1, {"broken.ply"});
   EXPECT_FALSE(fs::exists(dir_ / "out.obj"));
+}
+
+namespace {
+
+Eigen::Matrix3d rotationAbout(const Eigen::Vector3d& axis, double degrees) {
+  return Eigen::AngleAxisd(degrees * 3.14159265358979323846 / 180.0, axis.normalized()).toRotationMatrix();
+}
+
+// Reads "x y z" lines.
+Eigen::MatrixX3d readXyz(const fs::path& path) {
+  std::ifstream in(path);
+  std::vector<Eigen::Vector3d> pts;
+  double x, y, z;
+  std::string line;
+  while (std::getline(in, line)) {
+    std::istringstream ls(line);
+    if (ls >> x >> y >> z) pts.emplace_back(x, y, z);
+  }
+  Eigen::MatrixX3d P(static_cast<Eigen::Index>(pts.size()), 3);
+  for (std::size_t i = 0; i < pts.size(); ++i) P.row(static_cast<Eigen::Index>(i)) = pts[i].transpose();
+  return P;
+}
+
+void writeXyz(const fs::path& path, const Eigen::MatrixX3d& P) {
+  std::ofstream out(path);
+  out.precision(17);
+  for (Eigen::Index i = 0; i < P.rows(); ++i) out << P(i, 0) << ' ' << P(i, 1) << ' ' << P(i, 2) << '\n';
+}
+
+// Moves P by (R, t), removes the 30% of points beyond a plane, adds Gaussian noise.
+Eigen::MatrixX3d moveAndCrop(const Eigen::MatrixX3d& P, const Eigen::Matrix3d& R, const Eigen::Vector3d& t,
+                             double noise, unsigned seed) {
+  const Eigen::RowVector3d c = P.colwise().mean();
+  std::vector<double> proj(P.rows());
+  for (Eigen::Index i = 0; i < P.rows(); ++i) proj[i] = (P.row(i) - c).dot(Eigen::RowVector3d(1, 0.3, 0.2));
+  std::vector<double> sorted = proj;
+  std::sort(sorted.begin(), sorted.end());
+  const double cut = sorted[static_cast<std::size_t>(0.7 * static_cast<double>(sorted.size()))];
+  std::mt19937 rng(seed);
+  std::normal_distribution<double> g(0.0, noise);
+  std::vector<Eigen::Vector3d> kept;
+  for (Eigen::Index i = 0; i < P.rows(); ++i)
+    if (proj[i] <= cut) kept.push_back(R * P.row(i).transpose() + t + Eigen::Vector3d(g(rng), g(rng), g(rng)));
+  Eigen::MatrixX3d Q(static_cast<Eigen::Index>(kept.size()), 3);
+  for (std::size_t i = 0; i < kept.size(); ++i) Q.row(static_cast<Eigen::Index>(i)) = kept[i].transpose();
+  return Q;
+}
+
+void expectPose(const json& pose, const Eigen::Matrix3d& R, const Eigen::Vector3d& t, double maxDegrees, double maxMm) {
+  Eigen::Matrix3d Rm;
+  Eigen::Vector3d tm;
+  for (int r = 0; r < 3; ++r) {
+    for (int c = 0; c < 3; ++c) Rm(r, c) = pose["matrix"][r][c].get<double>();
+    tm[r] = pose["matrix"][r][3].get<double>();
+  }
+  const double angle = Eigen::AngleAxisd(Rm.transpose() * R).angle() * 180.0 / 3.14159265358979323846;
+  EXPECT_LT(angle, maxDegrees);
+  EXPECT_LT((tm - t).norm(), maxMm);
+}
+
+}  // namespace
+
+TEST_F(CliTest, RegisterAPhantomBoneMovedByAKnownMotion) {
+  carpusJson("phantom --shape capitate --noise-mm 0.02 --seed 2 -o cap");
+  carpusJson("fit cap/points.xyz -g cap/generator.obj -o cap.surface -q");
+  // The same bone scanned again: new CT samples (other slice offset and noise), moved, 30% missing.
+  carpusJson("phantom --shape capitate --noise-mm 0.02 --seed 9 -o cap2");
+  const Eigen::Matrix3d R = rotationAbout(Eigen::Vector3d(0.3, -0.5, 0.8), 35.0);
+  const Eigen::Vector3d t(6.0, -4.0, 7.5);
+  writeXyz(dir_ / "moved.xyz", moveAndCrop(readXyz(dir_ / "cap2/points.xyz"), R, t, 0.0, 1));
+  const json pose = carpusJson("register cap.surface moved.xyz -o pose.json");
+  EXPECT_EQ(pose["status"], "Success");
+  expectPose(pose, R, t, 0.1, 0.05);
+  EXPECT_EQ(json::parse(readText(dir_ / "pose.json"))["matrix"], pose["matrix"]);
+  // A given initial pose close to the answer.
+  const json again = carpusJson("register cap.surface moved.xyz --init pose.json -o pose2.json");
+  expectPose(again, R, t, 0.1, 0.05);
+  // A non-rigid initial matrix is rejected naming the file and the row.
+  writeFile("bad.json", R"({"matrix": [[2,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]})");
+  const CliRun bad = carpus("register cap.surface moved.xyz --init bad.json -o x.json");
+  EXPECT_EQ(bad.code, 1) << bad.err;
+  EXPECT_NE(bad.err.find("bad.json"), std::string::npos) << bad.err;
+  EXPECT_FALSE(fs::exists(dir_ / "x.json"));
+}
+
+TEST_F(CliTest, RegisterARealBone) {
+  const std::string real = std::string(CARPUS_SHARED_DATA_DIR) + "/manske-carpal/ControlSample1_R_Lunate_Mesh.vtk";
+  if (!fs::exists(real)) GTEST_SKIP() << "real bone data not found at " << real << " (../shared/data absent)";
+  carpusJson("phantom --shape lunate -o gen");
+  carpusJson("fit " + quote(real) + " -g gen/generator.obj -o lun.surface -q");
+  carpusJson("convert " + quote(real) + " lun.xyz");
+  const Eigen::Matrix3d R = rotationAbout(Eigen::Vector3d(-0.2, 0.9, 0.4), 40.0);
+  const Eigen::Vector3d t(-3.0, 10.0, 2.0);
+  writeXyz(dir_ / "moved.xyz", moveAndCrop(readXyz(dir_ / "lun.xyz"), R, t, 0.02, 7));
+  const json pose = carpusJson("register lun.surface moved.xyz -o pose.json");
+  EXPECT_EQ(pose["status"], "Success");
+  expectPose(pose, R, t, 0.1, 0.05);
+}
+
+TEST_F(CliTest, KinematicsFromMotionFiles) {
+  // Two positions besides neutral: the lunate rotates 20 degrees about z through (5, 0, 0) relative to
+  // the radius; in p2 the radius itself moves too (the table is relative to it).
+  auto block = [](const Eigen::Matrix3d& R, const Eigen::Vector3d& t) {
+    std::ostringstream os;
+    os.precision(17);
+    for (int r = 0; r < 3; ++r) os << R(r, 0) << '\t' << R(r, 1) << '\t' << R(r, 2) << "\r\n";
+    os << t[0] << ' ' << t[1] << ' ' << t[2] << "\r\n";
+    return os.str();
+  };
+  const Eigen::Matrix3d Rl = rotationAbout(Eigen::Vector3d::UnitZ(), 20.0);
+  const Eigen::Vector3d c(5, 0, 0);
+  const Eigen::Vector3d tl = c - Rl * c;
+  const Eigen::Matrix3d Rr = rotationAbout(Eigen::Vector3d(1, 1, 0), 10.0);
+  const Eigen::Vector3d tr(1, 2, 3);
+  std::string p1, p2;
+  for (int b = 0; b < 15; ++b) {
+    const bool lun = b == 3, rad = b == 0;
+    p1 += block(lun ? Rl : Eigen::Matrix3d::Identity(), lun ? tl : Eigen::Vector3d::Zero());
+    // p2: every bone moved by the radius motion, the lunate additionally by its own.
+    p2 += lun ? block(Rr * Rl, Rr * tl + tr) : block(Rr, tr);
+    (void)rad;
+  }
+  writeFile("p1.dat", p1);
+  writeFile("p2.dat", p2);
+  const json j = carpusJson("kinematics p1.dat p2.dat --reference rad -o table.csv");
+  EXPECT_EQ(j["rows"].get<int>(), 2 * 14);
+  const std::string csv = readText(dir_ / "table.csv");
+  EXPECT_EQ(csv.substr(0, csv.find('\n')),
+            "position,bone,reference,angle_deg,axis_x,axis_y,axis_z,translation_mm,point_x,point_y,point_z,"
+            "axis_defined,fe_deg,rud_deg,rot_deg,gimbal_lock");
+  std::istringstream in(csv);
+  std::string line;
+  int found = 0;
+  while (std::getline(in, line)) {
+    if (line.find(",lun,rad,") == std::string::npos) continue;
+    std::vector<std::string> f;
+    std::stringstream ss(line);
+    std::string cell;
+    while (std::getline(ss, cell, ',')) f.push_back(cell);
+    ASSERT_EQ(f.size(), 16u);
+    EXPECT_NEAR(std::stod(f[3]), 20.0, 1e-9) << line;  // the same motion relative to the radius in p1 and p2
+    EXPECT_NEAR(std::stod(f[6]), 1.0, 1e-9) << line;   // axis +z
+    EXPECT_NEAR(std::stod(f[7]), 0.0, 1e-9) << line;   // no translation along it
+    EXPECT_NEAR(std::stod(f[8]), 5.0, 1e-9) << line;   // through (5, 0, 0)
+    EXPECT_NEAR(std::abs(std::stod(f[12])), 20.0, 1e-9) << line;  // flexion-extension about z
+    ++found;
+  }
+  EXPECT_EQ(found, 2);
+  expectFailure(carpus("kinematics p1.dat --reference xyz -o t.csv"), 1, {"unknown reference bone 'xyz'"});
+  writeFile("short.dat", "1 0 0\n0 1 0\n");
+  expectFailure(carpus("kinematics short.dat -o t2.csv"), 1, {"short.dat"});
+  EXPECT_FALSE(fs::exists(dir_ / "t2.csv"));
 }
