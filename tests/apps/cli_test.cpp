@@ -571,6 +571,18 @@ TEST_F(CliTest, KinematicsFromMotionFiles) {
     ++found;
   }
   EXPECT_EQ(found, 2);
+  // With the lunate's surface, the axis point moves to the plane through its centroid (normal = axis).
+  carpusJson("surface " + quote(kGenerators + "cube.obj") + " -o cube.surface");
+  carpusJson("kinematics p1.dat --reference rad --surface lun=cube.surface -o table2.csv");
+  const std::string csv2 = readText(dir_ / "table2.csv");
+  const auto at = csv2.find("p1,lun,rad,");
+  ASSERT_NE(at, std::string::npos);
+  std::vector<std::string> f2;
+  std::stringstream ss2(csv2.substr(at, csv2.find('\n', at) - at));
+  for (std::string cell; std::getline(ss2, cell, ',');) f2.push_back(cell);
+  EXPECT_NEAR(std::stod(f2[8]), 5.0, 1e-9);  // still on the axis x = 5, y = 0
+  EXPECT_NEAR(std::stod(f2[9]), 0.0, 1e-9);
+  EXPECT_NEAR(std::stod(f2[10]), 10.0, 1e-4);  // moved along z to the plane through the cube's centroid (10, 10, 10)
   expectFailure(carpus("kinematics p1.dat --reference xyz -o t.csv"), 1, {"unknown reference bone 'xyz'"});
   writeFile("short.dat", "1 0 0\n0 1 0\n");
   expectFailure(carpus("kinematics short.dat -o t2.csv"), 1, {"short.dat"});
