@@ -75,8 +75,7 @@ std::vector<SurfacePoint> surfacePoints(const ManifoldSurface& S, const py::hand
                                         const py::handle& t) {
   const std::vector<long long> q = intsArg(quads, "quads");
   const std::vector<double> u = realsArg(s, "s"), v = realsArg(t, "t");
-  std::size_t n = std::max({q.size(), u.size(), v.size()});
-  if (q.empty() || u.empty() || v.empty()) n = 0;
+  const std::size_t n = std::max({q.size(), u.size(), v.size()});
   auto check = [n](std::size_t size, const char* name) {
     if (size != n && size != 1)
       CARPUS_THROW_INPUT("surface points: ", name, " has ", size, " entries, expected ", n, " (or 1)");

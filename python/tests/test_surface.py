@@ -285,3 +285,11 @@ def test_docstrings_name_shapes_and_units():
         assert obj.__doc__ and len(obj.__doc__) > 60, obj
     assert "(n, 3)" in carpus.SurfaceQuery.closest_points.__doc__
     assert "mm" in carpus.SurfaceQuery.closest_points.__doc__
+
+
+def test_empty_inputs_give_empty_outputs(cube_surface, cube_query):
+    assert cube_surface.positions([], [], []).shape == (0, 3)
+    r = cube_query.closest_points(np.zeros((0, 3)))
+    assert r["distance"].shape == (0,) and r["position"].shape == (0, 3)
+    with pytest.raises(carpus.InvalidInput, match="s has 0 entries, expected 2"):
+        cube_surface.positions([0, 1], [], [0.5])
