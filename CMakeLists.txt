@@ -48,7 +48,8 @@ function(carpus_add_library name)
     PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/${name}/src)
   # Complex arithmetic without the C99 inf/nan recovery calls (__muldc3): our complex numbers are
   # finite chart coordinates, and the recovery path costs more than the evaluation itself.
-  target_compile_options(carpus_${name} PRIVATE ${CARPUS_WARNINGS} $<$<CXX_COMPILER_ID:GNU>:-fcx-limited-range>)
+  # errno is never read, so sqrt and friends can stay inline instructions.
+  target_compile_options(carpus_${name} PRIVATE ${CARPUS_WARNINGS} $<$<CXX_COMPILER_ID:GNU>:-fcx-limited-range> -fno-math-errno)
   target_link_libraries(carpus_${name} PUBLIC ${ARG_PUBLIC_LINKS} PRIVATE ${ARG_PRIVATE_LINKS})
   install(TARGETS carpus_${name} EXPORT carpusTargets
     ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR} LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR})

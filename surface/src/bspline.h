@@ -22,8 +22,8 @@ struct BSplineBasis1D {
   int evaluate(double u, double* N, double* dN = nullptr, double* ddN = nullptr) const {
     const int p = degree;
     const int nSpans = nControl - p;
-    double y = (std::clamp(u, -1.0, 1.0) + 1.0) / h;
-    int span = std::min(nSpans - 1, std::max(0, static_cast<int>(std::floor(y))));
+    const double y = (std::clamp(u, -1.0, 1.0) + 1.0) / h;  // >= 0, so truncation is floor
+    const int span = std::min(nSpans - 1, static_cast<int>(y));
     const double x = y - span;
     if (p == 3) {  // closed form of the uniform cubic basis
       const double x2 = x * x, x3 = x2 * x, omx = 1.0 - x;
