@@ -22,8 +22,12 @@
 #include <vector>
 
 #include "carpus/surface/error.h"
+#include "file_util.h"
 
 namespace carpus {
+
+using detail::lowerExtension;
+using detail::readWholeFile;
 
 namespace {
 
@@ -31,15 +35,6 @@ constexpr long long kMaxIndexCount = INT_MAX;
 
 // ------------------------------------------------------------------------------------------------
 // Small text helpers
-
-std::string lowerExtension(const std::string& path) {
-  const std::size_t slash = path.find_last_of("/\\");
-  const std::size_t dot = path.find_last_of('.');
-  if (dot == std::string::npos || (slash != std::string::npos && dot < slash)) return "";
-  std::string ext = path.substr(dot);
-  for (char& c : ext) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-  return ext;
-}
 
 inline bool isSpace(char c) {
   return c == ' ' || c == '\t' || c == '\n' || c == '\r' || c == '\f' || c == '\v';
@@ -1605,31 +1600,6 @@ class InventorReader {
 };
 
 // ------------------------------------------------------------------------------------------------
-
-std::string readWholeFile(const std::string& path) {
-  struct stat st {};
-  if (::stat(path.c_str(), &st) != 0) {
-    const int err = errno;
-    CARPUS_THROW_INPUT(path, ": cannot open file: ", std::strerror(err));
-  }
-  if (S_ISDIR(st.st_mode)) CARPUS_THROW_INPUT(path, ": is a directory, not a file");
-  if (!S_ISREG(st.st_mode) && !S_ISFIFO(st.st_mode)) CARPUS_THROW_INPUT(path, ": is not a regular file");
-  errno = 0;
-  std::ifstream in(path, std::ios::binary);
-  if (!in) {
-    const int err = errno;
-    CARPUS_THROW_INPUT(path, ": cannot open file: ", err ? std::strerror(err) : "unknown error");
-  }
-  std::string content;
-  if (S_ISREG(st.st_mode) && st.st_size > 0) content.reserve(static_cast<std::size_t>(st.st_size));
-  char buffer[1 << 16];
-  while (in) {
-    in.read(buffer, sizeof buffer);
-    content.append(buffer, static_cast<std::size_t>(in.gcount()));
-  }
-  if (in.bad()) CARPUS_THROW_INPUT(path, ": read error after ", content.size(), " bytes");
-  return content;
-}
 
 const char* const kMeshExtensions = ".obj .off .ply .stl .vtk .iv .wrl";
 

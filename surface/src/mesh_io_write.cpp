@@ -14,20 +14,14 @@
 
 #include "carpus/surface/atomic_file.h"
 #include "carpus/surface/error.h"
+#include "file_util.h"
 #include "carpus/surface/mesh_io.h"
 
 namespace carpus {
 
-namespace {
+using detail::lowerExtension;
 
-std::string lowerExtension(const std::string& path) {
-  const std::size_t slash = path.find_last_of("/\\");
-  const std::size_t dot = path.find_last_of('.');
-  if (dot == std::string::npos || (slash != std::string::npos && dot < slash)) return "";
-  std::string ext = path.substr(dot);
-  for (char& c : ext) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-  return ext;
-}
+namespace {
 
 /// What makes `mesh` unwritable, or an empty string.
 std::string meshProblem(const PolygonMesh& mesh) {

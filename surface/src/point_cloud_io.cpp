@@ -14,19 +14,14 @@
 
 #include "carpus/surface/atomic_file.h"
 #include "carpus/surface/error.h"
+#include "file_util.h"
 
 namespace carpus {
 
-namespace {
+using detail::lowerExtension;
+using detail::readWholeFile;
 
-std::string lowerExtension(const std::string& path) {
-  const std::size_t slash = path.find_last_of("/\\");
-  const std::size_t dot = path.find_last_of('.');
-  if (dot == std::string::npos || (slash != std::string::npos && dot < slash)) return "";
-  std::string ext = path.substr(dot);
-  for (char& c : ext) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-  return ext;
-}
+namespace {
 
 bool isTextCloud(const std::string& ext) { return ext == ".xyz" || ext == ".csv" || ext == ".pts" || ext == ".txt"; }
 
@@ -87,30 +82,6 @@ void splitColumns(std::string_view line, std::vector<std::string_view>& out) {
     while (i < line.size() && !isBlank(line[i])) ++i;
     if (i > b) out.push_back(line.substr(b, i - b));
   }
-}
-
-std::string readWholeFile(const std::string& path) {
-  struct stat st {};
-  if (::stat(path.c_str(), &st) != 0) {
-    const int err = errno;
-    CARPUS_THROW_INPUT(path, ": cannot open file: ", std::strerror(err));
-  }
-  if (S_ISDIR(st.st_mode)) CARPUS_THROW_INPUT(path, ": is a directory, not a file");
-  if (!S_ISREG(st.st_mode) && !S_ISFIFO(st.st_mode)) CARPUS_THROW_INPUT(path, ": is not a regular file");
-  errno = 0;
-  std::ifstream in(path, std::ios::binary);
-  if (!in) {
-    const int err = errno;
-    CARPUS_THROW_INPUT(path, ": cannot open file: ", err ? std::strerror(err) : "unknown error");
-  }
-  std::string content;
-  char buffer[1 << 16];
-  while (in) {
-    in.read(buffer, sizeof buffer);
-    content.append(buffer, static_cast<std::size_t>(in.gcount()));
-  }
-  if (in.bad()) CARPUS_THROW_INPUT(path, ": read error after ", content.size(), " bytes");
-  return content;
 }
 
 void putNumber(std::string& out, double v) {

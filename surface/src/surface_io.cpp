@@ -8,6 +8,7 @@
 
 #include "carpus/surface/atomic_file.h"
 #include "carpus/surface/error.h"
+#include "file_util.h"
 
 namespace carpus {
 namespace {
@@ -199,11 +200,7 @@ ManifoldSurface parseSurface(const std::string& content, const std::string& name
 }
 
 ManifoldSurface readSurface(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) CARPUS_THROW_INPUT(path, ": cannot open surface file");
-  std::ostringstream ss;
-  ss << in.rdbuf();
-  return parseSurface(ss.str(), path);
+  return parseSurface(detail::readWholeFile(path), path);
 }
 
 }  // namespace carpus

@@ -87,6 +87,6 @@ TEST(SurfaceIo, RejectsBadFiles) {
     readSurface("/nonexistent/dir/x.surface");
     FAIL();
   } catch (const InvalidInput& e) {
-    EXPECT_THAT(e.what(), HasSubstr("/nonexistent/dir/x.surface: cannot open surface file"));
+    EXPECT_THAT(e.what(), HasSubstr("/nonexistent/dir/x.surface: cannot open file"));
   }
 }
