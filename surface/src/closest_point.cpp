@@ -110,6 +110,8 @@ bool pointQueryCallback(RTCPointQueryFunctionArguments* args) {
 struct Refined {
   SurfacePoint p;
   Eigen::Vector3d position;
+  Eigen::Vector3d normal = Eigen::Vector3d::Zero();  // set when known from the last derivatives
+  bool haveNormal = false;
   double distance2 = std::numeric_limits<double>::infinity();
   int iterations = 0;
   bool converged = false;
@@ -176,6 +178,8 @@ struct SurfaceQuery::Impl {
       const double tangent = std::max(std::abs(g[0]) / (J.du.norm() * rn), std::abs(g[1]) / (J.dv.norm() * rn));
       if (tangent < 1e-14) {
         out.converged = true;
+        out.normal = J.du.cross(J.dv);
+        out.haveNormal = true;
         break;
       }
       Eigen::Matrix2d H;
@@ -211,17 +215,23 @@ struct SurfaceQuery::Impl {
       // The foot error left after this step is ~ curvature * predicted^2, and the distance error is
       // second order in the foot error: stop after a step of 1e-6 of the surface size.
       if (predicted <= 1e6 * stepTol && len < trust) {
-        // Quadratic convergence: take the step and stop; the final position is evaluated below.
+        // Quadratic convergence: take the step and stop; the final position is evaluated below. The
+        // tangents at the new point, to first order in the (tiny) step in this chart, give the normal
+        // with an error of the order of the step squared.
         p = moveTo(step);
         havePosition = false;
         out.converged = true;
+        const Eigen::Vector3d du = J.du + J.duu * step[0] + J.duv * step[1];
+        const Eigen::Vector3d dv = J.dv + J.duv * step[0] + J.dvv * step[1];
+        out.normal = du.cross(dv);
+        out.haveNormal = true;
         break;
       }
       // Backtracking on |S - x|^2 (small Newton steps of a positive definite model are taken as they are).
       bool accepted = false;
       SurfacePoint pn;
       Eigen::Vector3d Sn;
-      if (len < 0.05 && H.determinant() > 0 && H(0, 0) > 0 && it > 1) {
+      if (len < 0.05 && H.determinant() > 0 && H(0, 0) > 0) {
         p = moveTo(step);
         havePosition = false;
         trust = std::min(0.5, std::max(trust, 2 * len));
@@ -265,7 +275,8 @@ struct SurfaceQuery::Impl {
     ClosestPoint cp;
     cp.foot = r.p;
     cp.position = r.position;
-    cp.normal = surface.normal(r.p);
+    const double nn = r.haveNormal ? r.normal.norm() : 0.0;
+    cp.normal = nn > 0 ? Eigen::Vector3d(r.normal / nn) : surface.normal(r.p);
     cp.distance = std::sqrt(r.distance2);
     const double side = (x - r.position).dot(cp.normal);
     cp.signedDistance = side < 0 ? -cp.distance : cp.distance;

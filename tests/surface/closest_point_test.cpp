@@ -95,6 +95,7 @@ TEST(ClosestPoint, OffsetsAlongTheNormalAreRecoveredExactly) {
       EXPECT_NEAR(c.distance, std::abs(d), 1e-9);
       EXPECT_NEAR(c.signedDistance, d, 1e-9);
       EXPECT_LT((c.position - g.position).norm(), 1e-7);
+      EXPECT_LT((c.normal - S.normal(c.foot)).norm(), 1e-9);  // the normal is that of the foot point
     }
     EXPECT_GT(tested, 1200);
   }
