@@ -382,7 +382,7 @@ TEST_F(CliTest, PhantomFitDistancePipeline) {
     EXPECT_TRUE(report["final"].contains(key)) << key;
   const json d = carpusJson("distance lun.surface ph/points.xyz -o d.csv --threads 2");
   EXPECT_EQ(d["count"].get<int>(), ph["points"].get<int>());
-  EXPECT_NEAR(d["mean_abs_mm"].get<double>(), mean, 1e-3 * mean);  // the fit's own (coarser-index) projection
+  EXPECT_NEAR(d["mean_abs_mm"].get<double>(), mean, 1e-9);  // the same exact closest points as the fit's report
   const std::string csv = readText(dir_ / "d.csv");
   EXPECT_EQ(csv.substr(0, csv.find('\n')), "i,signed_mm,quad,s,t,x,y,z,nx,ny,nz");
   EXPECT_EQ(countLines(csv), ph["points"].get<int>() + 1);
