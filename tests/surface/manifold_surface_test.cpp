@@ -367,3 +367,30 @@ TEST(BlendFunction, ValuesDerivativesAndFlatEnds) {
     EXPECT_NEAR(b.value(0.4 + 0.3 * 0.55) + b.value(0.95 - 0.3 * 0.55), 1.0, 1e-14);
   }
 }
+
+TEST(ChartAtlas, TransitionMapsComposeToIdentity) {
+  // For two corner charts u, v of a quad, the transition v -> u maps w_v(p) to w_u(p), and u -> v back.
+  for (const PolygonMesh& m : {genus2Mesh(), tubeMesh(), octahedronMesh()}) {
+    const ManifoldSurface S = ManifoldSurface::fromGenerator(poly(m));
+    const ChartAtlas& A = S.atlas();
+    int checked = 0;
+    for (SurfacePoint p : randomPoints(S.nQuads(), 1000, 21)) {
+      p.s = 0.02 + 0.96 * p.s;  // stay off the quad edges, where a point belongs to two quads
+      p.t = 0.02 + 0.96 * p.t;
+      for (int a = 0; a < 4; ++a)
+        for (int b = 0; b < 4; ++b) {
+          if (a == b) continue;
+          const int va = A.corner(p.quad, a).vertex, vb = A.corner(p.quad, b).vertex;
+          const Complex wa = A.toChart(p, a), wb = A.toChart(p, b);
+          if (absFast(wa) >= 0.999 || absFast(wb) >= 0.999) continue;  // outside one of the charts
+          Complex t1, t2;
+          ASSERT_TRUE(A.transition(va, wa, vb, &t1));
+          EXPECT_LT(absFast(t1 - wb), 1e-12);
+          ASSERT_TRUE(A.transition(vb, t1, va, &t2));
+          EXPECT_LT(absFast(t2 - wa), 1e-12);
+          ++checked;
+        }
+    }
+    EXPECT_GT(checked, 1000);
+  }
+}
