@@ -90,26 +90,6 @@ Sparse umbrella(const PolyhedronTopology& T) {
   return L;
 }
 
-// Thin-plate energy of one m x m control grid (second differences), as a dense matrix.
-Eigen::MatrixXd thinPlateGrid(int m) {
-  const int n = m * m;
-  Eigen::MatrixXd E = Eigen::MatrixXd::Zero(n, n);
-  auto add = [&](const std::vector<std::pair<int, double>>& row) {
-    for (auto [i, a] : row)
-      for (auto [j, b] : row) E(i, j) += a * b;
-  };
-  for (int i = 0; i < m; ++i)
-    for (int j = 0; j < m; ++j) {
-      if (i + 2 < m) add({{i * m + j, 1}, {(i + 1) * m + j, -2}, {(i + 2) * m + j, 1}});
-      if (j + 2 < m) add({{i * m + j, 1}, {i * m + j + 1, -2}, {i * m + j + 2, 1}});
-      if (i + 1 < m && j + 1 < m) {
-        const double s = std::sqrt(2.0);
-        add({{i * m + j, s}, {(i + 1) * m + j, -s}, {i * m + j + 1, -s}, {(i + 1) * m + j + 1, s}});
-      }
-    }
-  return E;
-}
-
 // One regularised, weighted, damped least-squares solve over `nDof` unknown points:
 // min sum_r w_r |sum_i a_ri x_i - d_r|^2 + x^T Reg x + mu |x - x0|^2, with fixed DOFs (free[i] < 0)
 // moved to the right-hand side. Returns false when the factorisation fails.
@@ -288,7 +268,7 @@ int fitPatchesSeed(ManifoldSurface& S, const Eigen::MatrixX3d& D, const Projecti
       if (absFast(w) < atlas.blend().r1()) members[c.vertex].emplace_back(static_cast<int>(r), w);
     }
   }
-  const Eigen::MatrixXd TP = thinPlateGrid(m);
+  const Eigen::MatrixXd TP = controlGridThinPlate(m);
   ControlPoints G = S.controlPoints();
   const ManifoldSurface current = S;
   std::vector<char> fitted(nCharts, 0);
@@ -297,34 +277,8 @@ int fitPatchesSeed(ManifoldSurface& S, const Eigen::MatrixX3d& D, const Projecti
     if (static_cast<int>(mem.size()) < minPts) return;
     Eigen::MatrixXd N = Eigen::MatrixXd::Zero(nc, nc);
     Eigen::MatrixX3d rhs = Eigen::MatrixX3d::Zero(nc, 3);
-    const int deg = S.options().degree;
-    const double h = 2.0 / (m - deg);
-    auto basis = [&](double u, std::vector<double>& Nb) {
-      // Uniform B-spline basis of degree deg on [-1, 1] (same knots as the surface's patches).
-      const int nSpans = m - deg;
-      const double y = (std::clamp(u, -1.0, 1.0) + 1.0) / h;
-      const int span = std::min(nSpans - 1, std::max(0, static_cast<int>(std::floor(y))));
-      const double x = y - span;
-      std::vector<double> prev(1, 1.0), cur;
-      for (int d = 1; d <= deg; ++d) {
-        cur.assign(d + 1, 0.0);
-        for (int a = 0; a <= d; ++a) {
-          if (a >= 1) cur[a] += (x - a + d) * prev[a - 1];
-          if (a <= d - 1) cur[a] += (a + 1 - x) * prev[a];
-          cur[a] /= d;
-        }
-        prev.swap(cur);
-      }
-      Nb.assign(m, 0.0);
-      for (int a = 0; a <= deg; ++a) Nb[span + a] = prev[a];
-    };
-    std::vector<double> Nu, Nv;
     auto addRow = [&](Complex w, const Eigen::Vector3d& target, double weight) {
-      basis(w.real(), Nu);
-      basis(w.imag(), Nv);
-      Eigen::VectorXd row(nc);
-      for (int i = 0; i < m; ++i)
-        for (int j = 0; j < m; ++j) row[i * m + j] = Nu[i] * Nv[j];
+      const Eigen::VectorXd row = current.patchBasis(w);
       N.noalias() += weight * row * row.transpose();
       rhs.noalias() += weight * row * target.transpose();
     };
@@ -488,7 +442,7 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
           }
           const int minPts = o.minPointsPerPatch > 0 ? o.minPointsPerPatch : nc;
           freeIndex.assign(static_cast<std::size_t>(S.nCharts()) * nc, -1);
-          const Eigen::MatrixXd TP = thinPlateGrid(m);
+          const Eigen::MatrixXd TP = controlGridThinPlate(m);
           std::vector<Triplet> rt;
           for (int c = 0; c < S.nCharts(); ++c) {
             if (count[c] < minPts) continue;

@@ -93,36 +93,36 @@ SurfaceOptions resolveOptions(SurfaceOptions o) {
   return o;
 }
 
-// Discrete thin-plate energy on an m x m grid: second differences in i, j and mixed.
-Eigen::MatrixXd thinPlate(int m) {
+}  // namespace
+
+Eigen::MatrixXd controlGridThinPlate(int m) {
   const int n = m * m;
-  std::vector<Eigen::VectorXd> rows;
-  auto idx = [m](int i, int j) { return i * m + j; };
+  Eigen::MatrixXd E = Eigen::MatrixXd::Zero(n, n);
+  auto add = [&](std::initializer_list<std::pair<int, double>> row) {
+    for (auto [i, a] : row)
+      for (auto [j, b] : row) E(i, j) += a * b;
+  };
+  const double s = std::sqrt(2.0);
   for (int i = 0; i < m; ++i)
     for (int j = 0; j < m; ++j) {
-      if (i + 2 < m) {
-        Eigen::VectorXd r = Eigen::VectorXd::Zero(n);
-        r[idx(i, j)] = 1; r[idx(i + 1, j)] = -2; r[idx(i + 2, j)] = 1;
-        rows.push_back(r);
-      }
-      if (j + 2 < m) {
-        Eigen::VectorXd r = Eigen::VectorXd::Zero(n);
-        r[idx(i, j)] = 1; r[idx(i, j + 1)] = -2; r[idx(i, j + 2)] = 1;
-        rows.push_back(r);
-      }
-      if (i + 1 < m && j + 1 < m) {
-        Eigen::VectorXd r = Eigen::VectorXd::Zero(n);
-        const double s = std::sqrt(2.0);
-        r[idx(i, j)] = s; r[idx(i + 1, j)] = -s; r[idx(i, j + 1)] = -s; r[idx(i + 1, j + 1)] = s;
-        rows.push_back(r);
-      }
+      if (i + 2 < m) add({{i * m + j, 1.0}, {(i + 1) * m + j, -2.0}, {(i + 2) * m + j, 1.0}});
+      if (j + 2 < m) add({{i * m + j, 1.0}, {i * m + j + 1, -2.0}, {i * m + j + 2, 1.0}});
+      if (i + 1 < m && j + 1 < m) add({{i * m + j, s}, {(i + 1) * m + j, -s}, {i * m + j + 1, -s}, {(i + 1) * m + j + 1, s}});
     }
-  Eigen::MatrixXd D(rows.size(), n);
-  for (std::size_t r = 0; r < rows.size(); ++r) D.row(r) = rows[r].transpose();
-  return D.transpose() * D;
+  return E;
 }
 
-}  // namespace
+Eigen::VectorXd ManifoldSurface::patchBasis(Complex w) const {
+  const int m = topology_->options.grid, deg = topology_->options.degree;
+  const BSplineBasis1D basis(deg, m);
+  double Nu[kMaxDegree + 1], Nv[kMaxDegree + 1];
+  const int iu = basis.evaluate(w.real(), Nu);
+  const int iv = basis.evaluate(w.imag(), Nv);
+  Eigen::VectorXd out = Eigen::VectorXd::Zero(m * m);
+  for (int a = 0; a <= deg; ++a)
+    for (int b = 0; b <= deg; ++b) out[(iu + a) * m + iv + b] = Nu[a] * Nv[b];
+  return out;
+}
 
 std::shared_ptr<const SurfaceTopology> buildSurfaceTopology(const PolyhedronTopology& generator,
                                                             const SurfaceOptions& options) {
@@ -141,7 +141,7 @@ std::shared_ptr<const SurfaceTopology> buildSurfaceTopology(const PolyhedronTopo
 
   const int m = o.grid, nc = m * m;
   const BSplineBasis1D basis(o.degree, m);
-  const Eigen::MatrixXd TP = thinPlate(m);
+  const Eigen::MatrixXd TP = controlGridThinPlate(m);
   const int nCharts = topo->atlas.nCharts();
   topo->patchOperator.resize(nCharts);
   topo->patchColumns.resize(nCharts);

@@ -111,3 +111,15 @@ TEST(Fit, BadInput) {
   Eigen::MatrixX3d same = Eigen::MatrixX3d::Ones(50, 3);
   EXPECT_THAT(message(same), HasSubstr("all data points coincide"));
 }
+
+TEST(Fit, SeedSchemeWithPerPatchFitsAndGridConstraints) {
+  const PhantomCase c = makeCase("scaphoid");
+  FitOptions o;
+  o.scheme = Scheme::Seed;
+  const FitResult r = fitSurface(c.ct.points, c.generator, o);
+  ASSERT_NE(r.status, Status::NumericalIssue) << r.message;
+  ASSERT_EQ(r.levels.size(), 4u);
+  EXPECT_GT(r.levels[3].patchesFitted, r.surface.nCharts() / 2);  // patches with enough data were fitted
+  EXPECT_LT(r.final.meanMm, 1.3 * c.ct.noiseFloor);
+  EXPECT_LE(r.levels[3].rmsMm, r.levels[2].rmsMm * (1 + 1e-9));  // never worse than the level before
+}

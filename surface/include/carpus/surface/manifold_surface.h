@@ -49,6 +49,10 @@ struct SurfaceTopology {
   int nControlPoints() const { return atlas.nCharts() * nControlPerPatch(); }
 };
 
+/// Thin-plate energy of an m x m control grid: the m^2 x m^2 matrix of the sum of squared second
+/// differences along i, along j, and (times 2) mixed. The smoothness term of every patch fit.
+Eigen::MatrixXd controlGridThinPlate(int m);
+
 /// Build the topology: validates options (throws InvalidInput).
 std::shared_ptr<const SurfaceTopology> buildSurfaceTopology(const PolyhedronTopology& generator,
                                                             const SurfaceOptions& options = {});
@@ -127,6 +131,10 @@ class ManifoldSurface {
 
   /// Nearest corner (smallest |z|) of p within its quad.
   static int nearestCorner(const SurfacePoint& p);
+
+  /// The grid^2 tensor-product B-spline basis values of a patch at chart coordinate w (entry i * grid + j
+  /// belongs to control point (i, j)): E_v(w) = sum basis_ij * control point (v, i, j).
+  Eigen::VectorXd patchBasis(Complex w) const;
 
  private:
   std::shared_ptr<const SurfaceTopology> topology_;
