@@ -3,6 +3,9 @@
 #include <sys/stat.h>
 
 #include <cctype>
+#include <charconv>
+#include <cstdlib>
+#include <system_error>
 #include <cerrno>
 #include <cstring>
 #include <fstream>
@@ -43,6 +46,24 @@ std::string readWholeFile(const std::string& path) {
   }
   if (in.bad()) CARPUS_THROW_INPUT(path, ": read error after ", content.size(), " bytes");
   return content;
+}
+
+bool parseDouble(std::string_view s, double& v) {
+  if (s.empty()) return false;
+  const char* b = s.data();
+  const char* e = b + s.size();
+  if (*b == '+') {
+    ++b;
+    if (b == e || *b == '-' || *b == '+') return false;
+  }
+  const auto r = std::from_chars(b, e, v, std::chars_format::general);
+  if (r.ptr != e) return false;
+  if (r.ec == std::errc::result_out_of_range) {  // overflow -> inf, underflow -> 0 (as strtod)
+    const std::string copy(b, e);
+    v = std::strtod(copy.c_str(), nullptr);
+    return true;
+  }
+  return r.ec == std::errc();
 }
 
 }  // namespace carpus::detail

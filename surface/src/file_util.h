@@ -2,6 +2,7 @@
 #pragma once
 
 #include <string>
+#include <string_view>
 
 namespace carpus::detail {
 
@@ -12,5 +13,9 @@ std::string lowerExtension(const std::string& path);
 /// The whole content of a regular file (or FIFO). Throws InvalidInput "<path>: cannot open file: ...",
 /// "<path>: is a directory, not a file" or "<path>: is not a regular file".
 std::string readWholeFile(const std::string& path);
+
+/// Parses a whole token as a double (std::from_chars, a leading '+' allowed); overflow gives +-inf and
+/// underflow 0, as strtod. False when the token is not exactly one number.
+bool parseDouble(std::string_view s, double& v);
 
 }  // namespace carpus::detail

@@ -28,6 +28,7 @@ namespace carpus {
 
 using detail::lowerExtension;
 using detail::readWholeFile;
+using detail::parseDouble;
 
 namespace {
 
@@ -85,24 +86,6 @@ void splitWords(std::string_view line, std::vector<std::string_view>& out) {
     while (i < line.size() && !isSpace(line[i])) ++i;
     if (i > b) out.push_back(line.substr(b, i - b));
   }
-}
-
-bool parseDouble(std::string_view s, double& v) {
-  if (s.empty()) return false;
-  const char* b = s.data();
-  const char* e = b + s.size();
-  if (*b == '+') {
-    ++b;
-    if (b == e || *b == '-' || *b == '+') return false;
-  }
-  const auto r = std::from_chars(b, e, v, std::chars_format::general);
-  if (r.ptr != e) return false;
-  if (r.ec == std::errc::result_out_of_range) {  // overflow -> inf, underflow -> 0 (as strtod)
-    const std::string copy(b, e);
-    v = std::strtod(copy.c_str(), nullptr);
-    return true;
-  }
-  return r.ec == std::errc();
 }
 
 bool parseInt(std::string_view s, long long& v) {

@@ -20,6 +20,7 @@ namespace carpus {
 
 using detail::lowerExtension;
 using detail::readWholeFile;
+using detail::parseDouble;
 
 namespace {
 
@@ -31,24 +32,6 @@ std::string_view trim(std::string_view s) {
   while (!s.empty() && isBlank(s.front())) s.remove_prefix(1);
   while (!s.empty() && isBlank(s.back())) s.remove_suffix(1);
   return s;
-}
-
-bool parseDouble(std::string_view s, double& v) {
-  if (s.empty()) return false;
-  const char* b = s.data();
-  const char* e = b + s.size();
-  if (*b == '+') {
-    ++b;
-    if (b == e || *b == '-' || *b == '+') return false;
-  }
-  const auto r = std::from_chars(b, e, v, std::chars_format::general);
-  if (r.ptr != e) return false;
-  if (r.ec == std::errc::result_out_of_range) {
-    const std::string copy(b, e);
-    v = std::strtod(copy.c_str(), nullptr);
-    return true;
-  }
-  return r.ec == std::errc();
 }
 
 std::string shown(std::string_view s) {
