@@ -101,6 +101,16 @@ std::vector<std::string> arrayNames(const PolygonMesh& mesh, std::set<std::strin
 
 // --- formats -------------------------------------------------------------------------------------
 
+// "n v0 v1 ... v(n-1)\n": a face as PLY and VTK ASCII write it.
+void putFaceLine(std::string& out, const std::vector<int>& f) {
+  putNumber(out, static_cast<long long>(f.size()));
+  for (int v : f) {
+    out += ' ';
+    putNumber(out, v);
+  }
+  out += '\n';
+}
+
 std::string encodePly(const PolygonMesh& mesh, bool binary) {
   const Eigen::Index nv = mesh.vertices.rows();
   const bool normals = mesh.normals.rows() == nv && nv > 0;
@@ -136,12 +146,7 @@ std::string encodePly(const PolygonMesh& mesh, bool binary) {
       else putBinary(out, static_cast<std::uint8_t>(f.size()), false);
       for (int v : f) putBinary(out, static_cast<std::int32_t>(v), false);
     } else {
-      putNumber(out, static_cast<long long>(f.size()));
-      for (int v : f) {
-        out += ' ';
-        putNumber(out, v);
-      }
-      out += '\n';
+      putFaceLine(out, f);
     }
   }
   return out;
@@ -243,12 +248,7 @@ std::string encodeVtk(const PolygonMesh& mesh, bool binary) {
         putBinary(out, static_cast<std::int32_t>(f.size()), true);
         for (int v : f) putBinary(out, static_cast<std::int32_t>(v), true);
       } else {
-        putNumber(out, static_cast<long long>(f.size()));
-        for (int v : f) {
-          out += ' ';
-          putNumber(out, v);
-        }
-        out += '\n';
+        putFaceLine(out, f);
       }
     }
     if (binary) out += '\n';
