@@ -25,6 +25,26 @@ carpus_configure() {
   fi
 }
 
+# Configures $CARPUS_BUILD_DIR as the sanitizer build of scripts/test.sh (once): ASan + UBSan
+# (-DCARPUS_SANITIZE=ON) with every UBSan check fatal (-fno-sanitize-recover=all), -O1 with line
+# tables (readable reports, quicker to build than -O2), no benchmarks and no Python module (an
+# instrumented extension cannot load into the uninstrumented interpreter).
+carpus_configure_sanitize() {
+  local cache="$CARPUS_BUILD_DIR/CMakeCache.txt" args=()
+  if [ ! -f "$cache" ] || ! grep -q '^CARPUS_SANITIZE:BOOL=ON$' "$cache"; then
+    args=(-DCARPUS_SANITIZE=ON -DCMAKE_BUILD_TYPE=RelWithDebInfo
+          "-DCMAKE_CXX_FLAGS_RELWITHDEBINFO=-O1 -g1 -DNDEBUG" "-DCMAKE_CXX_FLAGS=-fno-sanitize-recover=all"
+          -DCARPUS_BUILD_BENCH=OFF -DCARPUS_BUILD_PYTHON=OFF)
+    echo "carpus: configuring $CARPUS_BUILD_DIR (ASan + UBSan)"
+  fi
+  mkdir -p "$CARPUS_BUILD_DIR"
+  if ! cmake -S . -B "$CARPUS_BUILD_DIR" "${args[@]}" >"$CARPUS_BUILD_DIR/configure.log" 2>&1; then
+    tail -n 40 "$CARPUS_BUILD_DIR/configure.log" >&2
+    echo "carpus: configuring failed (log: $CARPUS_BUILD_DIR/configure.log)" >&2
+    return 1
+  fi
+}
+
 # carpus_build TARGET: builds one target (or "all") with $CARPUS_JOBS jobs; the output goes to a
 # log, of which only errors (or a count of warnings) are shown.
 carpus_build() {

@@ -13,7 +13,9 @@ PACKAGES=(
 if [ "${CARPUS_WITH_PYTHON:-1}" = "1" ]; then
   PACKAGES+=(pybind11-dev python3-dev python3-numpy python3-pytest)
 fi
-if [ "${CARPUS_WITH_SANITIZERS:-0}" = "1" ]; then
+# clang + its sanitizer/libFuzzer runtimes: the fuzz targets (scripts/fuzz.sh). The sanitizer run of
+# scripts/test.sh uses GCC's ASan/UBSan (libasan, libubsan come with build-essential).
+if [ "${CARPUS_WITH_SANITIZERS:-0}" = "1" ] || [ "${CARPUS_WITH_FUZZERS:-0}" = "1" ]; then
   PACKAGES+=(clang-14 libclang-rt-14-dev)
 fi
 

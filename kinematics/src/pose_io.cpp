@@ -201,7 +201,7 @@ PoseSeries parsePosesJson(const std::string& text, const std::string& source, co
   Json root;
   try {
     root = Json::parse(text);
-  } catch (const Json::parse_error& e) {
+  } catch (const Json::exception& e) {  // parse_error, and out_of_range for a number like 1e400
     CARPUS_THROW_INPUT(source, ": invalid JSON: ", e.what());
   }
   if (!root.is_object()) CARPUS_THROW_INPUT(source, ": the top level must be a JSON object");
