@@ -1,0 +1,154 @@
+// The fit rows of the bad-input matrix (docs/reliability.md): empty, too few, NaN/inf, coincident
+// and collinear points, bad options; data at scales 1e-3 mm and 1e4 mm fit (scale-invariant
+// result) or fail cleanly; an iteration cap gives NoConvergence (never a diverged surface); and the
+// result does not depend on the thread count.
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <limits>
+#include <random>
+#include <string>
+
+#include "carpus/fit/fit.h"
+#include "surface/test_shapes.h"
+
+using namespace carpus;
+using carpus::fit::FitOptions;
+using carpus::fit::fitSurface;
+
+namespace {
+
+template <typename F>
+std::string errorOf(F&& f) {
+  try {
+    f();
+  } catch (const InvalidInput& e) {
+    return e.what();
+  } catch (const std::exception& e) {
+    ADD_FAILURE() << "not an InvalidInput: " << e.what();
+    return std::string("(other exception) ") + e.what();
+  }
+  return "";
+}
+
+/// n points on an ellipsoid with semi-axes (12, 9, 7) * scale mm, centred at (3, -2, 5) * scale.
+Eigen::MatrixX3d ellipsoidPoints(int n, double scale, unsigned seed = 7) {
+  std::mt19937 rng(seed);
+  std::normal_distribution<double> g(0, 1);
+  Eigen::MatrixX3d P(n, 3);
+  for (int i = 0; i < n; ++i) {
+    Eigen::Vector3d d(g(rng), g(rng), g(rng));
+    d.normalize();
+    P.row(i) << scale * (3 + 12 * d.x()), scale * (-2 + 9 * d.y()), scale * (5 + 7 * d.z());
+  }
+  return P;
+}
+
+const Polyhedron& cubeGenerator() {
+  static const Polyhedron g = test::poly(test::cubeMesh());
+  return g;
+}
+
+FitOptions quickOptions() {
+  FitOptions o;
+  o.levels = 2;
+  o.maxIterations = 8;
+  o.threads = 2;
+  return o;
+}
+
+}  // namespace
+
+TEST(BadFitInput, PointSetsThatCannotBeFitted) {
+  const Polyhedron& g = cubeGenerator();
+  auto error = [&](const Eigen::MatrixX3d& P) { return errorOf([&] { fitSurface(P, g); }); };
+  EXPECT_EQ(error(Eigen::MatrixX3d(0, 3)), "fit: 0 data points; a fit needs at least 20");
+  EXPECT_EQ(error(ellipsoidPoints(19, 1)), "fit: 19 data points; a fit needs at least 20");
+  Eigen::MatrixX3d P = ellipsoidPoints(100, 1);
+  P(42, 1) = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_EQ(error(P), "fit: data point 42 has a non-finite coordinate");
+  P(42, 1) = -std::numeric_limits<double>::infinity();
+  EXPECT_EQ(error(P), "fit: data point 42 has a non-finite coordinate");
+  EXPECT_EQ(error(Eigen::MatrixX3d::Constant(50, 3, 4.5)), "fit: all data points coincide");
+}
+
+TEST(BadFitInput, BadOptions) {
+  const Eigen::MatrixX3d P = ellipsoidPoints(200, 1);
+  auto error = [&](const FitOptions& o) { return errorOf([&] { fitSurface(P, cubeGenerator(), o); }); };
+  FitOptions o;
+  o.levels = 4;
+  EXPECT_EQ(error(o), "fit: levels must be 1, 2 or 3, got 4");
+  o = FitOptions{};
+  o.maxIterations = 0;
+  EXPECT_EQ(error(o), "fit: maxIterations must be >= 1");
+  o = FitOptions{};
+  o.tolerance = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_EQ(error(o), "fit: tolerance must be > 0");
+  o = FitOptions{};
+  o.damping = -1;
+  EXPECT_EQ(error(o), "fit: beta, alphaC, smoothness and damping must be >= 0");
+}
+
+TEST(BadFitInput, DegenerateButFinitePointSetsFitOrFailCleanly) {
+  // Collinear and coplanar data: no InvalidInput is promised, but the result is finite with a status.
+  Eigen::MatrixX3d line(60, 3), plane(200, 3);
+  for (int i = 0; i < 60; ++i) line.row(i) << i * 0.5, 0, 0;
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<double> u(-10, 10);
+  for (int i = 0; i < 200; ++i) plane.row(i) << u(rng), u(rng), 0;
+  for (const Eigen::MatrixX3d* P : {&line, &plane}) {
+    try {
+      const fit::FitResult r = fitSurface(*P, cubeGenerator(), quickOptions());
+      if (r.status == Status::Success) {
+        EXPECT_TRUE(r.surface.controlPoints().allFinite());
+        EXPECT_TRUE(std::isfinite(r.final.rmsMm));
+      } else {
+        EXPECT_FALSE(r.message.empty());
+      }
+    } catch (const InvalidInput&) {
+      // a clean rejection is fine too
+    }
+  }
+}
+
+TEST(BadFitInput, Scales1em3And1e4MmFitToTheSameRelativeAccuracy) {
+  double reference = -1;
+  for (double scale : {1e-4, 1.0, 1e3}) {  // ellipsoids of about 2e-3 mm, 20 mm and 2e4 mm
+    SCOPED_TRACE(scale);
+    const Eigen::MatrixX3d P = ellipsoidPoints(400, scale);
+    const fit::FitResult r = fitSurface(P, cubeGenerator(), quickOptions());
+    EXPECT_TRUE(r.status == Status::Success || r.status == Status::NoConvergence) << r.message;
+    ASSERT_TRUE(r.surface.controlPoints().allFinite());
+    const double relative = r.final.rmsMm / scale;
+    EXPECT_LT(relative, 0.5) << "rms " << r.final.rmsMm << " mm";
+    if (reference < 0) reference = relative;
+    else EXPECT_NEAR(relative, reference, 0.05 * reference + 1e-6);
+  }
+}
+
+TEST(BadFitInput, IterationCapReportsNoConvergenceWithAFiniteSurface) {
+  FitOptions o = quickOptions();
+  o.maxIterations = 1;
+  o.tolerance = 1e-300;
+  const fit::FitResult r = fitSurface(ellipsoidPoints(300, 1), cubeGenerator(), o);
+  EXPECT_EQ(r.status, Status::NoConvergence);
+  EXPECT_THAT(r.message, testing::HasSubstr("reached 1 iterations before the RMS change fell below the tolerance"));
+  EXPECT_TRUE(r.surface.controlPoints().allFinite());
+  EXPECT_TRUE(std::isfinite(r.final.rmsMm));
+  EXPECT_EQ(r.distances.size(), 300);
+}
+
+TEST(BadFitInput, ResultIsIdenticalForOneAndTwoThreadsAndRepeatedRuns) {
+  const Eigen::MatrixX3d P = ellipsoidPoints(400, 1, 11);
+  FitOptions o = quickOptions();
+  o.threads = 1;
+  const fit::FitResult a = fitSurface(P, cubeGenerator(), o);
+  o.threads = 2;
+  const fit::FitResult b = fitSurface(P, cubeGenerator(), o);
+  const fit::FitResult c = fitSurface(P, cubeGenerator(), o);
+  EXPECT_EQ((a.surface.controlPoints() - b.surface.controlPoints()).cwiseAbs().maxCoeff(), 0.0);
+  EXPECT_EQ((b.surface.controlPoints() - c.surface.controlPoints()).cwiseAbs().maxCoeff(), 0.0);
+  EXPECT_EQ(a.final.rmsMm, b.final.rmsMm);
+  EXPECT_EQ(a.status, b.status);
+}
