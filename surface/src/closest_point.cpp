@@ -69,47 +69,100 @@ struct Candidate {
 
 struct PointQueryState {
   Eigen::Vector3d x;  // centred query point (double)
-  double best = std::numeric_limits<double>::infinity();
-  double pad = 0;
+  double best = std::numeric_limits<double>::infinity();  // nearest triangle distance so far
   int bestTriangle = -1;
-  const double* vertices = nullptr;  // centred tessellation vertices, xyz interleaved
-  const int* triangles = nullptr;
-  std::vector<Candidate>* candidates = nullptr;  // null: nearest triangle only
+  const double* triVerts = nullptr;  // centred tessellation vertices, 9 per triangle
+  // Candidate collection (null: nearest triangle only). upper bounds the smooth distance d*:
+  // min(initial bound, d_g + padTS[g]) over the triangles g seen; a triangle f can hold the smooth
+  // foot only if d_f - padST[f] <= d* <= upper, and the culling radius is upper + padSTmax.
+  std::vector<Candidate>* candidates = nullptr;
+  const float* padST = nullptr;
+  const float* padTS = nullptr;
+  double padSTmax = 0;
+  double upper = std::numeric_limits<double>::infinity();
+  double floatPad = 0;  // float rounding of vertices and query point, mm
 };
 
-float inflateRadius(double r) {
+float inflateRadius(double r, double absolute = 0) {
   if (!std::isfinite(r) || r > 1e30) return std::numeric_limits<float>::infinity();
-  // Round up so that no triangle within r is culled by float comparisons.
-  const double padded = r * (1.0 + 1e-5) + 1e-6;
+  // Round up so that no triangle within r is culled by float comparisons (the float vertices and
+  // query point are within `absolute` of the double ones).
+  const double padded = r * (1.0 + 1e-5) + 1e-6 + absolute;
   float f = static_cast<float>(padded);
   return std::nextafter(f, std::numeric_limits<float>::infinity());
+}
+
+// Squared distance from p to triangle (a, b, c) and the barycentric coordinates of the closest point
+// (the same Voronoi-region logic as closestPointOnTriangle, on raw arrays).
+inline double pointTriangle2(const double* p, const double* a, const double* b, const double* c, double bary[3]) {
+  const double ab0 = b[0] - a[0], ab1 = b[1] - a[1], ab2 = b[2] - a[2];
+  const double ac0 = c[0] - a[0], ac1 = c[1] - a[1], ac2 = c[2] - a[2];
+  const double ap0 = p[0] - a[0], ap1 = p[1] - a[1], ap2 = p[2] - a[2];
+  auto set = [&](double u, double v, double w) {
+    bary[0] = u;
+    bary[1] = v;
+    bary[2] = w;
+    const double y0 = u * a[0] + v * b[0] + w * c[0] - p[0], y1 = u * a[1] + v * b[1] + w * c[1] - p[1],
+                 y2 = u * a[2] + v * b[2] + w * c[2] - p[2];
+    return y0 * y0 + y1 * y1 + y2 * y2;
+  };
+  const double d1 = ab0 * ap0 + ab1 * ap1 + ab2 * ap2, d2 = ac0 * ap0 + ac1 * ap1 + ac2 * ap2;
+  if (d1 <= 0 && d2 <= 0) return set(1, 0, 0);
+  const double bp0 = p[0] - b[0], bp1 = p[1] - b[1], bp2 = p[2] - b[2];
+  const double d3 = ab0 * bp0 + ab1 * bp1 + ab2 * bp2, d4 = ac0 * bp0 + ac1 * bp1 + ac2 * bp2;
+  if (d3 >= 0 && d4 <= d3) return set(0, 1, 0);
+  const double vc = d1 * d4 - d3 * d2;
+  if (vc <= 0 && d1 >= 0 && d3 <= 0) {
+    const double v = d1 / (d1 - d3);
+    return set(1 - v, v, 0);
+  }
+  const double cp0 = p[0] - c[0], cp1 = p[1] - c[1], cp2 = p[2] - c[2];
+  const double d5 = ab0 * cp0 + ab1 * cp1 + ab2 * cp2, d6 = ac0 * cp0 + ac1 * cp1 + ac2 * cp2;
+  if (d6 >= 0 && d5 <= d6) return set(0, 0, 1);
+  const double vb = d5 * d2 - d1 * d6;
+  if (vb <= 0 && d2 >= 0 && d6 <= 0) {
+    const double w = d2 / (d2 - d6);
+    return set(1 - w, 0, w);
+  }
+  const double va = d3 * d6 - d5 * d4;
+  if (va <= 0 && (d4 - d3) >= 0 && (d5 - d6) >= 0) {
+    const double w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
+    return set(0, 1 - w, w);
+  }
+  const double denom = 1.0 / (va + vb + vc);
+  const double v = vb * denom, w = vc * denom;
+  return set(1 - v - w, v, w);
 }
 
 bool pointQueryCallback(RTCPointQueryFunctionArguments* args) {
   auto* q = static_cast<PointQueryState*>(args->userPtr);
   const unsigned f = args->primID;
-  const int* t = q->triangles + 3 * static_cast<std::size_t>(f);
-  const Eigen::Map<const Eigen::Vector3d> a(q->vertices + 3 * t[0]), b(q->vertices + 3 * t[1]),
-      c(q->vertices + 3 * t[2]);
-  Eigen::Vector3d bary;
-  const Eigen::Vector3d y = closestPointOnTriangle(q->x, a, b, c, &bary);
-  const double d = (y - q->x).norm();
-  if (q->candidates && d <= q->best + q->pad) q->candidates->push_back({f, d, bary});
+  const double* t = q->triVerts + 9 * static_cast<std::size_t>(f);
+  double bary[3];
+  const double d = std::sqrt(pointTriangle2(q->x.data(), t, t + 3, t + 6, bary));
   if (d < q->best) {
     q->best = d;
     q->bestTriangle = static_cast<int>(f);
-    const float r = inflateRadius(d + q->pad);
-    if (r < args->query->radius) {
-      args->query->radius = r;
-      return true;
-    }
+  }
+  double reach;
+  if (q->candidates) {
+    q->upper = std::min(q->upper, d + q->padTS[f]);
+    if (d <= q->upper + q->padST[f]) q->candidates->push_back({f, d, Eigen::Vector3d(bary[0], bary[1], bary[2])});
+    reach = q->upper + q->padSTmax;
+  } else {
+    reach = q->best;
+  }
+  const float r = inflateRadius(reach, q->floatPad);
+  if (r < args->query->radius) {
+    args->query->radius = r;
+    return true;
   }
   return false;
 }
 
 struct Refined {
   SurfacePoint p;
-  Eigen::Vector3d position;
+  Eigen::Vector3d position = Eigen::Vector3d::Zero();
   Eigen::Vector3d normal = Eigen::Vector3d::Zero();  // set when known from the last derivatives
   bool haveNormal = false;
   double distance2 = std::numeric_limits<double>::infinity();
@@ -118,6 +171,8 @@ struct Refined {
 };
 
 }  // namespace
+
+constexpr int kMaxRegions = 256;
 
 struct SurfaceQuery::Impl {
   ManifoldSurface surface;
@@ -130,6 +185,13 @@ struct SurfaceQuery::Impl {
   double scale = 1;          // bounding-box diagonal, mm
   double tessError = 0;      // padded tessellation error, mm
   double cellSize = 0;       // longest tessellation edge, mm
+  // Per-triangle one-sided error bounds (the max over the triangle's quad, times errorSafety):
+  // padST[f]: every smooth point of f's parameter region is within padST[f] of triangle f;
+  // padTS[f]: every point of triangle f is within padTS[f] of the smooth surface.
+  std::vector<double> triVerts;  // centred, 9 per triangle
+  std::vector<float> padST, padTS;
+  double padSTmax = 0;
+  double floatPad = 0;
   std::vector<char> boundaryEdgeOfQuad;  // 4 per quad: edge k (corner k -> k+1) is on the boundary
   detail::EmbreeScene scene;
 
@@ -287,13 +349,17 @@ struct SurfaceQuery::Impl {
     return cp;
   }
 
-  // Global query; initialRadius bounds the distance to the tessellation from above (inf if unknown).
-  ClosestPoint query(const Eigen::Vector3d& x, double initialRadius, std::vector<Candidate>& cands) const {
+  // Global query; `upper` bounds the smooth distance from above (inf if unknown), e.g. the distance
+  // to the previous query's foot point.
+  ClosestPoint query(const Eigen::Vector3d& x, double upper, std::vector<Candidate>& cands) const {
     PointQueryState st;
     st.x = x - centre;
-    st.pad = 2.0 * tessError;
-    st.vertices = vertices.data();
-    st.triangles = triangles.data();
+    st.triVerts = triVerts.data();
+    st.padST = padST.data();
+    st.padTS = padTS.data();
+    st.padSTmax = padSTmax;
+    st.floatPad = floatPad;
+    st.upper = upper;
     cands.clear();
     st.candidates = &cands;
     alignas(16) RTCPointQuery q;
@@ -301,45 +367,54 @@ struct SurfaceQuery::Impl {
     q.y = static_cast<float>(st.x[1]);
     q.z = static_cast<float>(st.x[2]);
     q.time = 0;
-    q.radius = inflateRadius(initialRadius);
+    q.radius = inflateRadius(upper + padSTmax, floatPad);
     RTCPointQueryContext ctx;
     rtcInitPointQueryContext(&ctx);
     rtcPointQuery(scene.scene(), &q, &ctx, pointQueryCallback, &st);
     if (cands.empty()) {  // radius too small (should not happen): unbounded retry
       q.radius = std::numeric_limits<float>::infinity();
-      st.best = std::numeric_limits<double>::infinity();
+      st.best = st.upper = std::numeric_limits<double>::infinity();
       rtcPointQuery(scene.scene(), &q, &ctx, pointQueryCallback, &st);
     }
-    const double limit = st.best + st.pad;
-    cands.erase(std::remove_if(cands.begin(), cands.end(), [&](const Candidate& c) { return c.distance > limit; }),
+    // A triangle can hold the smooth foot only if d_f - padST[f] <= d* <= upper.
+    const double limit = st.upper;
+    cands.erase(std::remove_if(cands.begin(), cands.end(),
+                               [&](const Candidate& c) { return c.distance > limit + padST[c.triangle]; }),
                 cands.end());
     std::sort(cands.begin(), cands.end(), [](const Candidate& a, const Candidate& b) {
       return a.distance < b.distance || (a.distance == b.distance && a.triangle < b.triangle);
     });
-    // Refine distinct regions: skip candidates whose tessellation foot is near an already refined
-    // candidate's foot or result.
+    // Refine distinct regions in order of triangle distance: skip candidates whose tessellation foot
+    // is near an already refined candidate's foot or result, and candidates that cannot beat the best
+    // refined distance (d_f - padST[f] >= best).
     Refined best;
-    std::vector<Eigen::Vector3d> done;
+    double bestDistance = std::numeric_limits<double>::infinity();
+    Eigen::Vector3d done[2 * kMaxRegions];
+    int nDone = 0;
     const double merge2 = 4.0 * cellSize * cellSize;
     int refined = 0;
     for (const Candidate& c : cands) {
-      const int* t = &triangles[3 * static_cast<std::size_t>(c.triangle)];
-      const Eigen::Vector3d y = c.bary[0] * Eigen::Map<const Eigen::Vector3d>(&vertices[3 * t[0]]) +
-                                c.bary[1] * Eigen::Map<const Eigen::Vector3d>(&vertices[3 * t[1]]) +
-                                c.bary[2] * Eigen::Map<const Eigen::Vector3d>(&vertices[3 * t[2]]) + centre;
+      if (c.distance - padST[c.triangle] >= bestDistance) continue;
+      const double* t = &triVerts[9 * static_cast<std::size_t>(c.triangle)];
+      const Eigen::Vector3d y = c.bary[0] * Eigen::Map<const Eigen::Vector3d>(t) +
+                                c.bary[1] * Eigen::Map<const Eigen::Vector3d>(t + 3) +
+                                c.bary[2] * Eigen::Map<const Eigen::Vector3d>(t + 6) + centre;
       bool near = false;
-      for (const auto& d : done)
-        if ((d - y).squaredNorm() < merge2) {
+      for (int k = 0; k < nDone; ++k)
+        if ((done[k] - y).squaredNorm() < merge2) {
           near = true;
           break;
         }
       if (near) continue;
       const Refined r = refine(x, seedFromTriangle(c.triangle, c.bary));
       ++refined;
-      done.push_back(y);
-      done.push_back(r.position);
-      if (r.distance2 < best.distance2) best = r;
-      if (refined >= 256) break;
+      done[nDone++] = y;
+      done[nDone++] = r.position;
+      if (r.distance2 < best.distance2) {
+        best = r;
+        bestDistance = std::sqrt(r.distance2);
+      }
+      if (refined >= kMaxRegions) break;
     }
     return finish(x, best, refined);
   }
@@ -392,24 +467,72 @@ SurfaceQuery::SurfaceQuery(const ManifoldSurface& surface, const SurfaceQueryOpt
         }
     CARPUS_ASSERT(f == nT, "tessellation layout changed");
   }
-  // Tessellation error: |S(s, t) - T(s, t)| sampled inside every triangle, times the safety factor.
-  std::vector<double> errs(nT, 0.0);
+  // Tessellation error, sampled at 7 points inside every triangle: the parametric |S(s, t) - T(s, t)|
+  // (its max times the safety factor is tessellationError()), and the two one-sided bounds the
+  // candidate culling uses, each an upper bound at the sample: dist(S(s, t), triangle f) and
+  // dist(T(s, t), S) <= |T(s, t) - S(p')| with p' one Gauss-Newton step from (s, t) towards T(s, t).
+  std::vector<double> errs(nT, 0.0), errST(nT, 0.0), errTS(nT, 0.0);
   tbb::parallel_for(0, nT, [&](int f) {
     const auto& c = I.triangleCoords[f];
     const int* t = &I.triangles[3 * static_cast<std::size_t>(f)];
-    double e = 0;
+    const int quad = I.tess.triangleQuad[f];
+    double e = 0, eST = 0, eTS = 0;
     static const double B[7][3] = {{1 / 3., 1 / 3., 1 / 3.}, {.5, .5, 0}, {0, .5, .5}, {.5, 0, .5},
                                    {2 / 3., 1 / 6., 1 / 6.}, {1 / 6., 2 / 3., 1 / 6.}, {1 / 6., 1 / 6., 2 / 3.}};
+    const Eigen::Map<const Eigen::Vector3d> va(&I.vertices[3 * t[0]]), vb(&I.vertices[3 * t[1]]),
+        vc(&I.vertices[3 * t[2]]);
     for (const auto& b : B) {
-      const SurfacePoint p{I.tess.triangleQuad[f], b[0] * c[0] + b[1] * c[2] + b[2] * c[4],
-                           b[0] * c[1] + b[1] * c[3] + b[2] * c[5]};
-      Eigen::Vector3d y = Eigen::Vector3d::Zero();
-      for (int k = 0; k < 3; ++k) y += b[k] * Eigen::Map<const Eigen::Vector3d>(&I.vertices[3 * t[k]]);
-      e = std::max(e, (surface.position(p) - I.centre - y).norm());
+      const SurfacePoint p{quad, b[0] * c[0] + b[1] * c[2] + b[2] * c[4], b[0] * c[1] + b[1] * c[3] + b[2] * c[5]};
+      const Eigen::Vector3d y = b[0] * va + b[1] * vb + b[2] * vc;  // T(s, t), centred
+      const SurfaceJet J = surface.evaluate(p, 1);
+      const Eigen::Vector3d Sp = J.position - I.centre;
+      const double param = (Sp - y).norm();
+      e = std::max(e, param);
+      eST = std::max(eST, (closestPointOnTriangle(Sp, va, vb, vc) - Sp).norm());
+      double ts = param;
+      Eigen::Matrix<double, 3, 2> A;
+      A.col(0) = J.du;
+      A.col(1) = J.dv;
+      const Eigen::Vector2d d = (A.transpose() * A).ldlt().solve(A.transpose() * (y - Sp));
+      if (d.allFinite()) {
+        const SurfacePoint p2{quad, std::clamp(p.s + d[0], 0.0, 1.0), std::clamp(p.t + d[1], 0.0, 1.0)};
+        ts = std::min(ts, (surface.position(p2) - I.centre - y).norm());
+      }
+      eTS = std::max(eTS, ts);
     }
     errs[f] = e;
+    errST[f] = eST;
+    errTS[f] = eTS;
   });
   I.tessError = options.errorSafety * (*std::max_element(errs.begin(), errs.end())) + 1e-9 * I.scale;
+  {
+    // Per quad: the max over the quad's triangles, times the safety factor.
+    std::vector<double> qST(surface.nQuads(), 0.0), qTS(surface.nQuads(), 0.0);
+    for (int f = 0; f < nT; ++f) {
+      const int quad = I.tess.triangleQuad[f];
+      qST[quad] = std::max(qST[quad], errST[f]);
+      qTS[quad] = std::max(qTS[quad], errTS[f]);
+    }
+    I.padST.resize(nT);
+    I.padTS.resize(nT);
+    I.padSTmax = 0;
+    for (int f = 0; f < nT; ++f) {
+      const int quad = I.tess.triangleQuad[f];
+      // Rounded up to float.
+      const double st = options.errorSafety * qST[quad] + 1e-9 * I.scale;
+      const double ts = options.errorSafety * qTS[quad] + 1e-9 * I.scale;
+      I.padST[f] = std::nextafter(static_cast<float>(st), std::numeric_limits<float>::infinity());
+      I.padTS[f] = std::nextafter(static_cast<float>(ts), std::numeric_limits<float>::infinity());
+      I.padSTmax = std::max(I.padSTmax, static_cast<double>(I.padST[f]));
+    }
+    I.triVerts.resize(9 * static_cast<std::size_t>(nT));
+    for (int f = 0; f < nT; ++f)
+      for (int k = 0; k < 3; ++k)
+        for (int d = 0; d < 3; ++d) I.triVerts[9 * f + 3 * k + d] = I.vertices[3 * I.triangles[3 * f + k] + d];
+    double extent = 0;
+    for (double v : I.vertices) extent = std::max(extent, std::abs(v));
+    I.floatPad = 1e-6 * extent + 1e-9 * I.scale;
+  }
   double cell = 0;
   for (int f = 0; f < nT; ++f)
     for (int k = 0; k < 3; ++k) {
@@ -522,9 +645,8 @@ std::vector<ClosestPoint> SurfaceQuery::closestPoints(const Eigen::Ref<const Eig
     for (int k = begin; k < end; ++k) {
       const int i = order[k];
       const Eigen::Vector3d x = X.row(i).transpose();
-      // Any surface point bounds the distance: |x - S(prev)| >= d* >= d_tess - eps. Pad by 3 eps so
-      // that every triangle within d_tess + 2 eps is still found.
-      const double r0 = havePrev ? (x - prev).norm() + 3.0 * impl_->tessError : std::numeric_limits<double>::infinity();
+      // Any surface point bounds the smooth distance from above: |x - S(prev)| >= d*.
+      const double r0 = havePrev ? (x - prev).norm() : std::numeric_limits<double>::infinity();
       out[i] = impl_->query(x, r0, cands);
       prev = out[i].position;
       havePrev = true;
@@ -551,8 +673,7 @@ double SurfaceQuery::tessellationDistance(const Eigen::Vector3d& x, int* triangl
   requireIndex(impl_->scene);
   PointQueryState st;
   st.x = x - impl_->centre;
-  st.vertices = impl_->vertices.data();
-  st.triangles = impl_->triangles.data();
+  st.triVerts = impl_->triVerts.data();
   alignas(16) RTCPointQuery q;
   q.x = static_cast<float>(st.x[0]);
   q.y = static_cast<float>(st.x[1]);
