@@ -8,7 +8,8 @@
 # Seeds: fuzz/seeds/<kind>/ (from data/generators and the small files the tests write); the growing
 # corpus stays in build-fuzz/corpus/<target>/. To replay one input: build-fuzz/fuzz/<target> FILE.
 # Environment: CARPUS_FUZZ_BUILD_DIR (default build-fuzz), CARPUS_JOBS (default 2),
-# CARPUS_FUZZ_SECONDS (default 60, or the first argument).
+# CARPUS_FUZZ_SECONDS (default 60, or the first argument), CARPUS_FUZZ_NO_BUILD=1 (run the targets
+# already built, e.g. while the others still build).
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 
@@ -20,6 +21,7 @@ if [ "${1:-}" = "--list" ]; then list=1; shift; fi
 if [[ "${1:-}" =~ ^[0-9]+$ ]]; then seconds="$1"; shift; fi
 wanted=("$@")
 
+if [ "${CARPUS_FUZZ_NO_BUILD:-0}" != "1" ]; then
 CARPUS_WITH_FUZZERS=1 CARPUS_WITH_PYTHON=0 ./scripts/setup.sh
 CC_BIN="${CARPUS_FUZZ_CC:-clang-14}" CXX_BIN="${CARPUS_FUZZ_CXX:-clang++-14}"
 mkdir -p "$dir"
@@ -41,6 +43,7 @@ if ! cmake --build "$dir" --target fuzzers -j"$jobs" >"$dir/build-fuzzers.log" 2
   echo "carpus fuzz: build failed (log: $dir/build-fuzzers.log)" >&2
   exit 1
 fi
+fi  # CARPUS_FUZZ_NO_BUILD
 
 targets=()
 for exe in "$dir"/fuzz/fuzz_*; do
