@@ -1,6 +1,7 @@
 #include "carpus/surface/chart_atlas.h"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 
 #include "carpus/surface/error.h"
@@ -69,22 +70,30 @@ double BlendFunction::evaluate(double r, double* d1, double* d2) const {
   const double width = r1_ - r0_;
   const double x = (r - r0_) / width;
   if (k_ != kSmoothInfinity) {
-    // b = 1 - h(x); h'(x) = c x^k (1-x)^k with c = (2k+1) C(2k, k).
+    // b = 1 - h(x); h'(x) = c x^k (1-x)^k with c = (2k+1) C(2k, k); h''(x) = c k x^(k-1) (1-x)^(k-1) (1 - 2x).
+    // c tabulated once, no divisions beyond x and 1 / width (the evaluation hot path calls this per chart).
+    static const std::array<double, 21> kC = [] {
+      std::array<double, 21> t{};
+      for (int j = 0; j <= 20; ++j) t[j] = (2 * j + 1) * binomial(2 * j, j);
+      return t;
+    }();
     const double y = 1.0 - x;
-    double xk = 1, yk = 1;
-    for (int i = 0; i < k_; ++i) {
-      xk *= x;
-      yk *= y;
+    double xk1 = 1, yk1 = 1;  // x^(k-1), (1-x)^(k-1)
+    for (int i = 1; i < k_; ++i) {
+      xk1 *= x;
+      yk1 *= y;
     }
-    if (d1 || d2) {
-      const double c = (2 * k_ + 1) * binomial(2 * k_, k_);
-      if (d1) *d1 = -c * xk * yk / width;
-      if (d2) {
-        const double hk = (x * y == 0) ? (k_ == 1 ? 1.0 : 0.0) : xk * yk / (x * y);
-        *d2 = -c * k_ * hk * (1.0 - 2.0 * x) / (width * width);
-      }
+    const double c = kC[k_];
+    const double iw = 1.0 / width;
+    if (d1) *d1 = -c * (xk1 * x) * (yk1 * y) * iw;
+    if (d2) *d2 = -c * k_ * (xk1 * yk1) * (1.0 - 2.0 * x) * (iw * iw);
+    if (!horner_.empty()) {  // value(r) with the x above
+      const double u = x < 0.5 ? x : 1.0 - x;
+      double v = horner_.back();
+      for (std::size_t i = horner_.size() - 1; i-- > 0;) v = v * u + horner_[i];
+      return x < 0.5 ? 1.0 - v : v;
     }
-    return value(r);
+    return slowValue(x);
   }
   // C^inf: b = 1 / (1 + exp(g)), g = 2 (1/sqrt(1-x) - 1/sqrt(x)).
   const double g = 2.0 * (1.0 / std::sqrt(1.0 - x) - 1.0 / std::sqrt(x));
@@ -150,6 +159,34 @@ Complex ChartAtlas::toChart(const SurfacePoint& p, int k) const {
 SurfacePoint ChartAtlas::fromChart(int v, Complex w) const {
   const ChartInfo& info = charts_[v];
   const int n = info.valence;
+  if ((!info.boundary && n == 4) || (info.boundary && n == 2)) {
+    // Exponent 1: the sectors are the quadrants and the inverse map is a quarter-turn rotation (no
+    // trigonometry). Same sector rule as below: arg in [j pi/2, (j + 1) pi/2).
+    double re = w.real(), im = w.imag();
+    if (info.boundary && im < 0) {  // below the boundary: onto it, keeping |w|
+      re = re < 0 ? -absFast(w) : absFast(w);
+      im = 0;
+    }
+    int j;
+    if (re > 0 && im >= 0) j = 0;
+    else if (re <= 0 && im > 0) j = 1;
+    else if (re < 0 && im <= 0) j = 2;
+    else if (re >= 0 && im < 0) j = 3;
+    else j = 0;  // w = 0
+    if (j > n - 1) j = n - 1;
+    Complex z;  // w * exp(-i j pi / 2)
+    switch (j) {
+      case 0: z = Complex(re, im); break;
+      case 1: z = Complex(im, -re); break;
+      case 2: z = Complex(-re, -im); break;
+      default: z = Complex(-im, re); break;
+    }
+    z = Complex(std::max(z.real(), 0.0), std::max(z.imag(), 0.0));
+    const int q = info.quads[j];
+    const CornerMap& c = corner(q, info.corners[j]);
+    const Complex st = (z - c.beta) / c.alpha;
+    return SurfacePoint{q, std::clamp(st.real(), 0.0, 1.0), std::clamp(st.imag(), 0.0, 1.0)};
+  }
   double arg = std::atan2(w.imag(), w.real());
   const double r = absFast(w);
   int j;

@@ -81,6 +81,7 @@ struct PointQueryState {
   double padSTmax = 0;
   double upper = std::numeric_limits<double>::infinity();
   double floatPad = 0;  // float rounding of vertices and query point, mm
+  double reach = std::numeric_limits<double>::infinity();  // the radius last set (before rounding up)
 };
 
 float inflateRadius(double r, double absolute = 0) {
@@ -152,6 +153,8 @@ bool pointQueryCallback(RTCPointQueryFunctionArguments* args) {
   } else {
     reach = q->best;
   }
+  if (!(reach < q->reach)) return false;
+  q->reach = reach;
   const float r = inflateRadius(reach, q->floatPad);
   if (r < args->query->radius) {
     args->query->radius = r;
@@ -367,13 +370,14 @@ struct SurfaceQuery::Impl {
     q.y = static_cast<float>(st.x[1]);
     q.z = static_cast<float>(st.x[2]);
     q.time = 0;
-    q.radius = inflateRadius(upper + padSTmax, floatPad);
+    st.reach = upper + padSTmax;
+    q.radius = inflateRadius(st.reach, floatPad);
     RTCPointQueryContext ctx;
     rtcInitPointQueryContext(&ctx);
     rtcPointQuery(scene.scene(), &q, &ctx, pointQueryCallback, &st);
     if (cands.empty()) {  // radius too small (should not happen): unbounded retry
       q.radius = std::numeric_limits<float>::infinity();
-      st.best = st.upper = std::numeric_limits<double>::infinity();
+      st.best = st.upper = st.reach = std::numeric_limits<double>::infinity();
       rtcPointQuery(scene.scene(), &q, &ctx, pointQueryCallback, &st);
     }
     // A triangle can hold the smooth foot only if d_f - padST[f] <= d* <= upper.

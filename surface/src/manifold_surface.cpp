@@ -38,8 +38,9 @@ Holo cornerHolo(const CornerMap& c, double s, double t) {
     return h;
   }
   const double e = c.exponent;
-  h.d1 = e * h.w * c.alpha / z;
-  h.d2 = e * (e - 1.0) * h.w * c.alpha * c.alpha / (z * z);
+  const Complex wz = h.w * c.alpha / z;  // w alpha / z
+  h.d1 = e * wz;
+  h.d2 = (e * (e - 1.0)) * wz * (c.alpha / z);
   return h;
 }
 
@@ -325,33 +326,41 @@ struct PatchValue {
 
 }  // namespace
 
-template <int P>
-static PatchValue evaluatePatchT(const ControlPoints& CP, int chart, int deg, int m, Complex w, int order) {
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"  // the basis arrays are filled by evaluate()
+// One patch and its derivatives up to ORDER at w. P is the degree when known at compile time, or -1.
+template <int P, int ORDER>
+static inline PatchValue evaluatePatchT(const ControlPoints& CP, int chart, int deg, int m, Complex w) {
   const int d = P >= 0 ? P : deg;
   const BSplineBasis1D basis(deg, m);
-  double Nu[kMaxDegree + 1], Nv[kMaxDegree + 1], dNu[kMaxDegree + 1] = {}, dNv[kMaxDegree + 1] = {},
-      ddNu[kMaxDegree + 1] = {}, ddNv[kMaxDegree + 1] = {};
-  const int iu = basis.evaluate(w.real(), Nu, order >= 1 ? dNu : nullptr, order >= 2 ? ddNu : nullptr);
-  const int iv = basis.evaluate(w.imag(), Nv, order >= 1 ? dNv : nullptr, order >= 2 ? ddNv : nullptr);
+  double Nu[kMaxDegree + 1], Nv[kMaxDegree + 1], dNu[kMaxDegree + 1], dNv[kMaxDegree + 1], ddNu[kMaxDegree + 1],
+      ddNv[kMaxDegree + 1];
+  const int iu = basis.evaluate(w.real(), Nu, ORDER >= 1 ? dNu : nullptr, ORDER >= 2 ? ddNu : nullptr);
+  const int iv = basis.evaluate(w.imag(), Nv, ORDER >= 1 ? dNv : nullptr, ORDER >= 2 ? ddNv : nullptr);
   double E[3] = {0, 0, 0}, Eu[3] = {0, 0, 0}, Ev[3] = {0, 0, 0}, Euu[3] = {0, 0, 0}, Euv[3] = {0, 0, 0},
          Evv[3] = {0, 0, 0};
   const double* G = CP.data() + 3 * (static_cast<std::size_t>(chart) * m * m);
   for (int a = 0; a <= d; ++a) {
     const double* row = G + 3 * ((iu + a) * m + iv);
-    for (int c = 0; c < 3; ++c) {
-      double r0 = 0, r1 = 0, r2 = 0;
-      for (int b = 0; b <= d; ++b) {
+    double r0[3] = {0, 0, 0}, r1[3] = {0, 0, 0}, r2[3] = {0, 0, 0};
+    for (int b = 0; b <= d; ++b)
+      for (int c = 0; c < 3; ++c) {
         const double g = row[3 * b + c];
-        r0 += Nv[b] * g;
-        r1 += dNv[b] * g;
-        r2 += ddNv[b] * g;
+        r0[c] += Nv[b] * g;
+        if (ORDER >= 1) r1[c] += dNv[b] * g;
+        if (ORDER >= 2) r2[c] += ddNv[b] * g;
       }
-      E[c] += Nu[a] * r0;
-      Eu[c] += dNu[a] * r0;
-      Euu[c] += ddNu[a] * r0;
-      Ev[c] += Nu[a] * r1;
-      Euv[c] += dNu[a] * r1;
-      Evv[c] += Nu[a] * r2;
+    for (int c = 0; c < 3; ++c) {
+      E[c] += Nu[a] * r0[c];
+      if (ORDER >= 1) {
+        Eu[c] += dNu[a] * r0[c];
+        Ev[c] += Nu[a] * r1[c];
+      }
+      if (ORDER >= 2) {
+        Euu[c] += ddNu[a] * r0[c];
+        Euv[c] += dNu[a] * r1[c];
+        Evv[c] += Nu[a] * r2[c];
+      }
     }
   }
   PatchValue Pv;
@@ -363,19 +372,26 @@ static PatchValue evaluatePatchT(const ControlPoints& CP, int chart, int deg, in
   Pv.Evv = Eigen::Vector3d(Evv[0], Evv[1], Evv[2]);
   return Pv;
 }
+#pragma GCC diagnostic pop
 
-static PatchValue evaluatePatch(const ControlPoints& CP, int chart, int deg, int m, Complex w, int order) {
-  return deg == 3 ? evaluatePatchT<3>(CP, chart, deg, m, w, order) : evaluatePatchT<-1>(CP, chart, deg, m, w, order);
-}
-
-// Core evaluation with derivatives w.r.t. the quad's (s, t) (baseCorner < 0) or the chart
-// coordinates of corner baseCorner.
-static SurfaceJet evaluateCore(const SurfaceTopology& topo, const ControlPoints& CP, const SurfacePoint& p,
-                               int baseCorner, int order) {
+// Core evaluation with derivatives up to ORDER w.r.t. the quad's (s, t) (baseCorner < 0) or the chart
+// coordinates of corner baseCorner. Only the charts whose blend is non-zero at p contribute.
+template <int P, int ORDER>
+static SurfaceJet evaluateCoreT(const SurfaceTopology& topo, const ControlPoints& CP, const SurfacePoint& p,
+                                int baseCorner) {
   const ChartAtlas& atlas = topo.atlas;
+  const BlendFunction& blend = atlas.blend();
   const int m = topo.options.grid, deg = topo.options.degree;
   Holo baseH{};
-  if (baseCorner >= 0) baseH = cornerHolo(atlas.corner(p.quad, baseCorner), p.s, p.t);
+  Complex iA(1, 0), iA2(1, 0), BiA3(0, 0);  // 1 / A, 1 / A^2, B / A^3 for the base chart's A = dw/dzeta, B
+  if (baseCorner >= 0) {
+    baseH = cornerHolo(atlas.corner(p.quad, baseCorner), p.s, p.t);
+    if (ORDER >= 1) {
+      iA = 1.0 / baseH.d1;
+      iA2 = iA * iA;
+      BiA3 = baseH.d2 * iA2 * iA;
+    }
+  }
 
   Eigen::Vector3d N = Eigen::Vector3d::Zero(), Nx = N, Ny = N, Nxx = N, Nxy = N, Nyy = N;
   double D = 0, Dx = 0, Dy = 0, Dxx = 0, Dxy = 0, Dyy = 0;
@@ -383,64 +399,86 @@ static SurfaceJet evaluateCore(const SurfaceTopology& topo, const ControlPoints&
     const CornerMap& c = atlas.corner(p.quad, k);
     const Complex z = c.cornerCoordinate(p.s, p.t);
     if (abs2(z) >= c.supportRadiusZ * c.supportRadiusZ) continue;
-    Holo h = cornerHolo(c, p.s, p.t);
+    Holo h = k == baseCorner ? baseH : cornerHolo(c, p.s, p.t);
     const double r = absFast((h.w));
+    if (r >= blend.r1()) continue;
     double b1 = 0, b2 = 0;
-    const double b = atlas.blend().evaluate(r, order >= 1 ? &b1 : nullptr, order >= 2 ? &b2 : nullptr);
+    const double b = blend.evaluate(r, ORDER >= 1 ? &b1 : nullptr, ORDER >= 2 ? &b2 : nullptr);
     if (b == 0.0) continue;
     // Derivatives of w w.r.t. the base coordinate.
     if (baseCorner == k) {
       h.d1 = Complex(1, 0);
       h.d2 = Complex(0, 0);
-    } else if (baseCorner >= 0) {
-      const Complex A = baseH.d1, B = baseH.d2;
-      const Complex d1 = h.d1 / A;
-      const Complex d2 = h.d2 / (A * A) - h.d1 * B / (A * A * A);
+    } else if (baseCorner >= 0 && ORDER >= 1) {
+      const Complex d1 = h.d1 * iA;
+      const Complex d2 = h.d2 * iA2 - h.d1 * BiA3;
       h.d1 = d1;
       h.d2 = d2;
     }
-    const PatchValue P = evaluatePatch(CP, c.vertex, deg, m, h.w, order);
-    N += b * P.E;
+    const PatchValue Pv = evaluatePatchT<P, ORDER>(CP, c.vertex, deg, m, h.w);
+    N += b * Pv.E;
     D += b;
-    if (order == 0) continue;
+    if (ORDER == 0) continue;
     // Blend b(|w|): gradient and Hessian in (u, v).
     double bu = 0, bv = 0, buu = 0, buv = 0, bvv = 0;
     if (r > 0 && (b1 != 0 || b2 != 0)) {
       const double u = h.w.real(), v = h.w.imag();
-      bu = b1 * u / r;
-      bv = b1 * v / r;
-      const double r2 = r * r, r3 = r2 * r;
-      buu = b2 * u * u / r2 + b1 * v * v / r3;
-      buv = (b2 - b1 / r) * u * v / r2;
-      bvv = b2 * v * v / r2 + b1 * u * u / r3;
+      const double ir = 1.0 / r, cu = u * ir, cv = v * ir;  // unit radial direction
+      bu = b1 * cu;
+      bv = b1 * cv;
+      if (ORDER >= 2) {
+        const double t = b1 * ir;  // b'(r) / r: the tangential curvature term
+        buu = b2 * cu * cu + t * cv * cv;
+        buv = (b2 - t) * cu * cv;
+        bvv = b2 * cv * cv + t * cu * cu;
+      }
+    }
+    if (ORDER == 1) {
+      const double ax = h.d1.real(), ay = h.d1.imag();
+      const double bx = -ay, by = ax;
+      const double cbx = bu * ax + bv * ay, cby = bu * bx + bv * by;
+      Nx += cbx * Pv.E + b * (Pv.Eu * ax + Pv.Ev * ay);
+      Ny += cby * Pv.E + b * (Pv.Eu * bx + Pv.Ev * by);
+      Dx += cbx;
+      Dy += cby;
+      continue;
     }
     const Chain<double> cb = chainRule<double>(h, bu, bv, buu, buv, bvv);
-    const Chain<Eigen::Vector3d> ce = chainRule<Eigen::Vector3d>(h, P.Eu, P.Ev, P.Euu, P.Euv, P.Evv);
-    Nx += cb.x * P.E + b * ce.x;
-    Ny += cb.y * P.E + b * ce.y;
+    const Chain<Eigen::Vector3d> ce = chainRule<Eigen::Vector3d>(h, Pv.Eu, Pv.Ev, Pv.Euu, Pv.Euv, Pv.Evv);
+    Nx += cb.x * Pv.E + b * ce.x;
+    Ny += cb.y * Pv.E + b * ce.y;
     Dx += cb.x;
     Dy += cb.y;
-    if (order >= 2) {
-      Nxx += cb.xx * P.E + 2 * cb.x * ce.x + b * ce.xx;
-      Nxy += cb.xy * P.E + cb.x * ce.y + cb.y * ce.x + b * ce.xy;
-      Nyy += cb.yy * P.E + 2 * cb.y * ce.y + b * ce.yy;
-      Dxx += cb.xx;
-      Dxy += cb.xy;
-      Dyy += cb.yy;
-    }
+    Nxx += cb.xx * Pv.E + 2 * cb.x * ce.x + b * ce.xx;
+    Nxy += cb.xy * Pv.E + cb.x * ce.y + cb.y * ce.x + b * ce.xy;
+    Nyy += cb.yy * Pv.E + 2 * cb.y * ce.y + b * ce.yy;
+    Dxx += cb.xx;
+    Dxy += cb.xy;
+    Dyy += cb.yy;
   }
   SurfaceJet J;
-  J.position = N / D;
-  if (order >= 1) {
-    J.du = (Nx - J.position * Dx) / D;
-    J.dv = (Ny - J.position * Dy) / D;
+  const double iD = 1.0 / D;
+  J.position = N * iD;
+  if (ORDER >= 1) {
+    J.du = (Nx - J.position * Dx) * iD;
+    J.dv = (Ny - J.position * Dy) * iD;
   }
-  if (order >= 2) {
-    J.duu = (Nxx - 2 * J.du * Dx - J.position * Dxx) / D;
-    J.duv = (Nxy - J.du * Dy - J.dv * Dx - J.position * Dxy) / D;
-    J.dvv = (Nyy - 2 * J.dv * Dy - J.position * Dyy) / D;
+  if (ORDER >= 2) {
+    J.duu = (Nxx - 2 * J.du * Dx - J.position * Dxx) * iD;
+    J.duv = (Nxy - J.du * Dy - J.dv * Dx - J.position * Dxy) * iD;
+    J.dvv = (Nyy - 2 * J.dv * Dy - J.position * Dyy) * iD;
   }
   return J;
+}
+
+static SurfaceJet evaluateCore(const SurfaceTopology& topo, const ControlPoints& CP, const SurfacePoint& p,
+                               int baseCorner, int order) {
+  const bool cubic = topo.options.degree == 3;
+  if (order <= 0)
+    return cubic ? evaluateCoreT<3, 0>(topo, CP, p, baseCorner) : evaluateCoreT<-1, 0>(topo, CP, p, baseCorner);
+  if (order == 1)
+    return cubic ? evaluateCoreT<3, 1>(topo, CP, p, baseCorner) : evaluateCoreT<-1, 1>(topo, CP, p, baseCorner);
+  return cubic ? evaluateCoreT<3, 2>(topo, CP, p, baseCorner) : evaluateCoreT<-1, 2>(topo, CP, p, baseCorner);
 }
 
 SurfaceJet ManifoldSurface::evaluate(const SurfacePoint& p, int order) const {
