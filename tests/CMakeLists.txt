@@ -30,6 +30,9 @@ foreach(layer surface fit kinematics analysis apps)
   else()
     target_link_libraries(carpus_${layer}_tests PRIVATE carpus::${layer} GTest::gtest_main)
   endif()
+  if(layer STREQUAL "analysis" AND TARGET carpus::fit)  # fitted spheres and phantom bones as test data
+    target_link_libraries(carpus_analysis_tests PRIVATE carpus::fit)
+  endif()
   if(layer STREQUAL "surface")  # OpenMesh: an independent reader to cross-check the mesh I/O tests
     find_package(OpenMesh CONFIG QUIET)
     if(OpenMesh_FOUND)

@@ -1,0 +1,53 @@
+// Batch joint-space analysis of a scene: for every position and bone pair, the distance map of the
+// pair's first bone against the second, the closest pair, the contact regions per threshold and
+// the threshold for a target area; in parallel over (position, pair), results independent of the
+// thread count. Outputs (tables, coloured meshes, pictures): report.h.
+#pragma once
+
+#include <functional>
+#include <memory>
+#include <optional>
+#include <utility>
+#include <vector>
+
+#include "carpus/analysis/joint_space.h"
+#include "carpus/analysis/scene.h"
+
+namespace carpus::analysis {
+
+struct AnalysisOptions {
+  int threads = 0;       ///< 0 = all cores
+  bool keepMaps = true;  ///< keep every distance map in the result (needed for meshes and pictures)
+  /// Called after each finished (position, pair) with (done, total); from worker threads, serialised.
+  std::function<void(int, int)> progress;
+};
+
+struct PairResult {
+  int position = 0;
+  int a = 0, b = 0;                    ///< bone indices; measured on a
+  ClosestPair minimum;                 ///< min distance and where (world frame of the position)
+  std::vector<ContactRegion> contacts; ///< one per scene threshold, in order (world frame)
+  std::vector<Eigen::Vector3d> centroidsInA;  ///< contact centroids in a's reference frame (its path across positions)
+  std::optional<double> targetThreshold;      ///< threshold giving the scene's target area
+  int penetrating = 0;                 ///< samples of a inside b
+  std::shared_ptr<const DistanceMap> map;     ///< with keepMaps
+};
+
+struct SceneAnalysis {
+  std::vector<std::pair<int, int>> pairs;  ///< pairs analysed (given, or found)
+  /// results[p * pairs.size() + k]: position p, pair k.
+  std::vector<PairResult> results;
+  double pairSearchSeconds = 0;  ///< finding pairs (auto)
+  double seconds = 0;            ///< distance maps and contacts
+  long long samples = 0;         ///< sample points queried
+  const PairResult& at(int position, int pair) const { return results[position * pairs.size() + pair]; }
+};
+
+/// Pairs (a < b in scene order) whose bones come closer than `distance` mm in some position
+/// (exact distances from every sample of a). Deterministic.
+std::vector<std::pair<int, int>> findPairs(const Scene& scene, double distance, int threads = 0);
+
+/// Runs the analysis (scene.validate() first). Throws InvalidInput for an invalid scene.
+SceneAnalysis analyzeScene(const Scene& scene, const AnalysisOptions& options = {});
+
+}  // namespace carpus::analysis

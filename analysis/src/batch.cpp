@@ -1,0 +1,106 @@
+#include "carpus/analysis/batch.h"
+
+#include <tbb/parallel_for.h>
+#include <tbb/task_arena.h>
+
+#include <atomic>
+#include <chrono>
+#include <mutex>
+
+#include "carpus/surface/error.h"
+
+namespace carpus::analysis {
+
+namespace {
+
+template <class F>
+void parallelTasks(int n, int threads, F&& body) {
+  auto run = [&] { tbb::parallel_for(0, n, [&](int i) { body(i); }); };
+  if (threads == 1) {
+    for (int i = 0; i < n; ++i) body(i);
+  } else if (threads <= 0) {
+    run();
+  } else {
+    tbb::task_arena arena(threads);
+    arena.execute(run);
+  }
+}
+
+double since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+}  // namespace
+
+std::vector<std::pair<int, int>> findPairs(const Scene& scene, double distance, int threads) {
+  const int nb = static_cast<int>(scene.bones.size()), np = static_cast<int>(scene.positions.size());
+  std::vector<std::pair<int, int>> all;
+  for (int a = 0; a < nb; ++a)
+    for (int b = a + 1; b < nb; ++b) all.emplace_back(a, b);
+  std::vector<char> close(all.size(), 0);
+  parallelTasks(static_cast<int>(all.size()), threads, [&](int k) {
+    const auto [a, b] = all[k];
+    DistanceMapOptions o;
+    o.maxDistance = distance;
+    o.threads = 1;
+    for (int p = 0; p < np && !close[k]; ++p) {
+      const DistanceMap m = distanceMap({&scene.bones[a], scene.poses[p][a]}, {{&scene.bones[b], scene.poses[p][b]}}, o);
+      close[k] = (m.nearest.array() >= 0).any();
+    }
+  });
+  std::vector<std::pair<int, int>> out;
+  for (std::size_t k = 0; k < all.size(); ++k)
+    if (close[k]) out.push_back(all[k]);
+  return out;
+}
+
+SceneAnalysis analyzeScene(const Scene& scene, const AnalysisOptions& options) {
+  scene.validate();
+  SceneAnalysis out;
+  auto t0 = std::chrono::steady_clock::now();
+  out.pairs = scene.pairs;
+  if (scene.autoPairs && out.pairs.empty()) {
+    out.pairs = findPairs(scene, scene.autoPairDistance, options.threads);
+    out.pairSearchSeconds = since(t0);
+  }
+  t0 = std::chrono::steady_clock::now();
+  const int np = static_cast<int>(scene.positions.size()), nk = static_cast<int>(out.pairs.size());
+  const int total = np * nk;
+  out.results.resize(static_cast<std::size_t>(total));
+  std::atomic<int> done{0};
+  std::mutex progressMutex;
+  parallelTasks(total, options.threads, [&](int task) {
+    const int p = task / nk, k = task % nk;
+    const auto [a, b] = out.pairs[k];
+    const PosedBone A{&scene.bones[a], scene.poses[p][a]}, B{&scene.bones[b], scene.poses[p][b]};
+    DistanceMapOptions o;
+    o.maxDistance = scene.maxDistance;
+    o.alongNormal = scene.alongNormal;
+    o.threads = 1;
+    auto map = std::make_shared<DistanceMap>(distanceMap(A, {B}, o));
+    PairResult& r = out.results[task];
+    r.position = p;
+    r.a = a;
+    r.b = b;
+    r.minimum = closestPair(A, B, *map);
+    r.penetrating = map->penetrating;
+    const Eigen::MatrixX3i& F = scene.bones[a].triangles();
+    const RigidTransform toA = A.pose.inverse();
+    for (double t : scene.thresholds) {
+      r.contacts.push_back(contactRegion(map->points, F, map->distance, t, scene.maxDistance));
+      r.centroidsInA.push_back(r.contacts.back().area > 0 ? toA.apply(r.contacts.back().centroid) : Eigen::Vector3d::Zero());
+    }
+    if (scene.targetArea) r.targetThreshold = thresholdForArea(map->points, F, map->distance, *scene.targetArea, scene.maxDistance);
+    if (options.keepMaps) r.map = std::move(map);
+    const int d = ++done;
+    if (options.progress) {
+      std::lock_guard<std::mutex> lock(progressMutex);
+      options.progress(d, total);
+    }
+  });
+  out.seconds = since(t0);
+  for (const auto& [a, b] : out.pairs) out.samples += static_cast<long long>(np) * scene.bones[a].samples().rows();
+  return out;
+}
+
+}  // namespace carpus::analysis

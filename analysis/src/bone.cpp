@@ -1,0 +1,153 @@
+#include "carpus/analysis/bone.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include "carpus/surface/error.h"
+#include "carpus/surface/mesh_query.h"
+#include "carpus/surface/tessellation.h"
+
+namespace carpus::analysis {
+
+struct Bone::Impl {
+  std::string name;
+  std::optional<ManifoldSurface> surface;
+  std::optional<SurfaceQuery> query;       // smooth bones: exact answers
+  std::optional<TriangleMeshQuery> mesh;   // the sample triangles: culling (smooth) or exact (mesh)
+  Eigen::MatrixX3d samples, normals;
+  Eigen::MatrixX3i triangles;
+  std::vector<SurfacePoint> sites;
+  Eigen::AlignedBox3d bounds;
+  double tessError = 0;
+};
+
+namespace {
+
+Eigen::MatrixX3i toTriangles(const PolygonMesh& m) {
+  Eigen::MatrixX3i F(m.nFaces(), 3);
+  for (int f = 0; f < m.nFaces(); ++f) F.row(f) << m.faces[f][0], m.faces[f][1], m.faces[f][2];
+  return F;
+}
+
+BoneFoot fromClosest(const ClosestPoint& c) {
+  BoneFoot b;
+  b.position = c.position;
+  b.normal = c.normal;
+  b.distance = c.distance;
+  b.signedDistance = c.signedDistance;
+  b.site = c.foot;
+  return b;
+}
+
+BoneFoot fromMeshPoint(const MeshPoint& p) {
+  BoneFoot b;
+  b.position = p.position;
+  b.normal = p.normal;
+  b.distance = p.distance;
+  b.signedDistance = p.signedDistance;
+  b.triangle = p.triangle;
+  return b;
+}
+
+}  // namespace
+
+Bone Bone::fromSurface(const std::string& name, const ManifoldSurface& surface, const BoneOptions& options) {
+  if (options.resolution < 1 || options.resolution > 64)
+    CARPUS_THROW_INPUT("bone '", name, "': resolution must be in [1, 64], got ", options.resolution);
+  if (options.indexResolution < 1 || options.indexResolution > 64)
+    CARPUS_THROW_INPUT("bone '", name, "': index resolution must be in [1, 64], got ", options.indexResolution);
+  auto impl = std::make_shared<Impl>();
+  impl->name = name;
+  impl->surface = surface;
+  SurfaceQueryOptions qo;
+  qo.resolution = options.indexResolution;
+  impl->query.emplace(surface, qo);
+  const Tessellation tess = tessellate(surface, options.resolution);
+  impl->samples = tess.mesh.vertices;
+  impl->normals = tess.mesh.normals;
+  impl->triangles = toTriangles(tess.mesh);
+  impl->sites = tess.sites;
+  impl->mesh.emplace(tess.mesh, "bone '" + name + "'");
+  // Tessellation error of the sample triangles: the gap between each triangle's centroid and the
+  // surface point at its parameter centroid (the largest gap of a small flat triangle is near its
+  // centroid), doubled for safety, and never below the index's sampled bound scaled to this grid.
+  double err = 0;
+  for (Eigen::Index f = 0; f < impl->triangles.rows(); ++f) {
+    const SurfacePoint& a = tess.sites[impl->triangles(f, 0)];
+    const SurfacePoint& b = tess.sites[impl->triangles(f, 1)];
+    const SurfacePoint& c = tess.sites[impl->triangles(f, 2)];
+    const SurfacePoint m{tess.triangleQuad[f], (a.s + b.s + c.s) / 3, (a.t + b.t + c.t) / 3};
+    const Eigen::Vector3d flat = (impl->samples.row(impl->triangles(f, 0)) + impl->samples.row(impl->triangles(f, 1)) +
+                                  impl->samples.row(impl->triangles(f, 2))).transpose() / 3;
+    err = std::max(err, (surface.position(m) - flat).norm());
+  }
+  const double ratio = static_cast<double>(options.indexResolution) / options.resolution;
+  impl->tessError = std::max(2 * err, impl->query->tessellationError() * ratio * ratio);
+  impl->bounds = Eigen::AlignedBox3d(impl->samples.colwise().minCoeff().transpose(),
+                                     impl->samples.colwise().maxCoeff().transpose());
+  impl->bounds.min().array() -= impl->tessError;
+  impl->bounds.max().array() += impl->tessError;
+  return Bone(std::move(impl));
+}
+
+Bone Bone::fromMesh(const std::string& name, const PolygonMesh& mesh) {
+  auto impl = std::make_shared<Impl>();
+  impl->name = name;
+  impl->mesh.emplace(mesh, "bone '" + name + "'");
+  impl->samples = impl->mesh->vertices();
+  impl->normals = impl->mesh->vertexNormals();
+  impl->triangles = impl->mesh->triangles();
+  impl->bounds = Eigen::AlignedBox3d(impl->samples.colwise().minCoeff().transpose(),
+                                     impl->samples.colwise().maxCoeff().transpose());
+  return Bone(std::move(impl));
+}
+
+const std::string& Bone::name() const { return impl_->name; }
+bool Bone::isSmooth() const { return impl_->surface.has_value(); }
+const Eigen::MatrixX3d& Bone::samples() const { return impl_->samples; }
+const Eigen::MatrixX3d& Bone::sampleNormals() const { return impl_->normals; }
+const Eigen::MatrixX3i& Bone::triangles() const { return impl_->triangles; }
+const std::vector<SurfacePoint>& Bone::sampleSites() const { return impl_->sites; }
+const Eigen::AlignedBox3d& Bone::bounds() const { return impl_->bounds; }
+const ManifoldSurface* Bone::surface() const { return impl_->surface ? &*impl_->surface : nullptr; }
+double Bone::tessellationError() const { return impl_->tessError; }
+
+std::optional<BoneFoot> Bone::closestPoint(const Eigen::Vector3d& x, double maxDistance) const {
+  if (!x.allFinite()) CARPUS_THROW_INPUT("bone '", impl_->name, "': closest point of a non-finite point");
+  const Impl& m = *impl_;
+  if (!m.surface) {
+    const auto p = m.mesh->closestPoint(x, maxDistance);
+    if (!p) return std::nullopt;
+    return fromMeshPoint(*p);
+  }
+  if (std::isfinite(maxDistance)) {
+    // Cheap rejections first: the padded box, then the sample triangles within the padded radius.
+    if (m.bounds.exteriorDistance(x) > maxDistance) return std::nullopt;
+    if (!m.mesh->closestPoint(x, maxDistance + m.tessError)) return std::nullopt;
+  }
+  const ClosestPoint c = m.query->closestPoint(x);
+  if (c.distance > maxDistance) return std::nullopt;
+  return fromClosest(c);
+}
+
+BoneFoot Bone::closestPointFrom(const Eigen::Vector3d& x, const BoneFoot& seed) const {
+  const Impl& m = *impl_;
+  if (!m.surface) return fromMeshPoint(*m.mesh->closestPoint(x));
+  if (!seed.site.valid()) return fromClosest(m.query->closestPoint(x));
+  return fromClosest(m.query->closestPointFrom(x, seed.site));
+}
+
+std::optional<double> Bone::intersect(const Eigen::Vector3d& origin, const Eigen::Vector3d& direction, double tMin,
+                                      double tMax) const {
+  const Impl& m = *impl_;
+  if (!m.surface) {
+    const auto h = m.mesh->intersect(origin, direction, tMin, tMax);
+    if (!h) return std::nullopt;
+    return h->t;
+  }
+  const RayHit h = m.query->intersect(origin, direction, tMin, tMax);
+  if (!h.hit) return std::nullopt;
+  return h.t;
+}
+
+}  // namespace carpus::analysis

@@ -1,0 +1,377 @@
+#include "carpus/analysis/joint_space.h"
+
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+#include <tbb/task_arena.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <unordered_map>
+
+#include "carpus/surface/error.h"
+
+namespace carpus::analysis {
+
+namespace {
+
+constexpr double kInf = std::numeric_limits<double>::infinity();
+
+template <class F>
+void parallelRange(int n, int threads, F&& body) {
+  if (threads == 1 || n < 256) {
+    body(0, n);
+    return;
+  }
+  auto run = [&] {
+    tbb::parallel_for(tbb::blocked_range<int>(0, n, 128),
+                      [&](const tbb::blocked_range<int>& r) { body(r.begin(), r.end()); });
+  };
+  if (threads <= 0) {
+    run();
+  } else {
+    tbb::task_arena arena(threads);
+    arena.execute(run);
+  }
+}
+
+// Clips triangle (p, values phi = d - threshold) to phi <= 0; adds area, first moment and the
+// integral of d over the clipped part.
+void clipTriangle(const Eigen::Vector3d p[3], const double phi[3], double threshold, double& area,
+                  Eigen::Vector3d& moment, double& integral) {
+  Eigen::Vector3d poly[4];
+  double val[4];
+  int n = 0;
+  for (int k = 0; k < 3; ++k) {
+    const int l = (k + 1) % 3;
+    if (phi[k] <= 0) {
+      poly[n] = p[k];
+      val[n++] = phi[k];
+    }
+    if ((phi[k] <= 0) != (phi[l] <= 0)) {
+      const double s = phi[k] / (phi[k] - phi[l]);
+      poly[n] = p[k] + s * (p[l] - p[k]);
+      val[n++] = 0;
+    }
+  }
+  for (int k = 1; k + 1 < n; ++k) {
+    const double a = 0.5 * (poly[k] - poly[0]).cross(poly[k + 1] - poly[0]).norm();
+    area += a;
+    moment += a * (poly[0] + poly[k] + poly[k + 1]) / 3;
+    integral += a * ((val[0] + val[k] + val[k + 1]) / 3 + threshold);
+  }
+}
+
+void checkMesh(const Eigen::MatrixX3d& V, const Eigen::MatrixX3i& F, const Eigen::VectorXd& d) {
+  if (d.size() != V.rows())
+    CARPUS_THROW_INPUT("contact region: ", d.size(), " distances for ", V.rows(), " vertices");
+  if (F.size() > 0 && (F.minCoeff() < 0 || F.maxCoeff() >= V.rows()))
+    CARPUS_THROW_INPUT("contact region: a triangle has a vertex index out of range [0, ", V.rows(), ")");
+  for (Eigen::Index i = 0; i < d.size(); ++i)
+    if (std::isnan(d[i])) CARPUS_THROW_INPUT("contact region: the distance of vertex ", i, " is NaN");
+}
+
+}  // namespace
+
+DistanceMap distanceMap(const PosedBone& A, const std::vector<PosedBone>& others, const DistanceMapOptions& options) {
+  if (!A.bone) CARPUS_THROW_INPUT("distance map: no bone A");
+  if (others.empty()) CARPUS_THROW_INPUT("distance map of bone '", A.bone->name(), "': no other bone");
+  for (const PosedBone& b : others)
+    if (!b.bone) CARPUS_THROW_INPUT("distance map of bone '", A.bone->name(), "': a null other bone");
+  if (!(options.maxDistance > 0))
+    CARPUS_THROW_INPUT("distance map: the maximum distance must be > 0 mm, got ", options.maxDistance);
+  const Bone& a = *A.bone;
+  const int n = static_cast<int>(a.samples().rows());
+  DistanceMap m;
+  m.maxDistance = options.maxDistance;
+  m.points = A.pose.applyToRows(a.samples());
+  m.normals = a.sampleNormals() * A.pose.rotation.transpose();
+  m.distance = Eigen::VectorXd::Constant(n, kInf);
+  m.nearest = Eigen::VectorXi::Constant(n, -1);
+  m.closest = m.points;
+  if (options.alongNormal) m.normalDistance = Eigen::VectorXd::Constant(n, kInf);
+
+  // Bone frame of each other bone: y = inv(pose_j) x_world. Bones whose padded box is farther than
+  // maxDistance from A's posed box are skipped.
+  const std::size_t nb = others.size();
+  std::vector<RigidTransform> toBone(nb);
+  std::vector<char> active(nb, 0);
+  Eigen::AlignedBox3d boxA(m.points.colwise().minCoeff().transpose(), m.points.colwise().maxCoeff().transpose());
+  for (std::size_t j = 0; j < nb; ++j) {
+    toBone[j] = others[j].pose.inverse();
+    const Eigen::AlignedBox3d& bb = others[j].bone->bounds();
+    Eigen::AlignedBox3d world;
+    for (int c = 0; c < 8; ++c) world.extend(others[j].pose.apply(bb.corner(static_cast<Eigen::AlignedBox3d::CornerType>(c))));
+    const double gap = (boxA.min() - world.max()).cwiseMax(world.min() - boxA.max()).cwiseMax(0.0).norm();
+    active[j] = gap <= options.maxDistance;
+  }
+
+  parallelRange(n, options.threads, [&](int begin, int end) {
+    for (int i = begin; i < end; ++i) {
+      const Eigen::Vector3d x = m.points.row(i).transpose();
+      double best = kInf;
+      for (std::size_t j = 0; j < nb; ++j) {
+        if (!active[j]) continue;
+        const auto foot = others[j].bone->closestPoint(toBone[j].apply(x), options.maxDistance);
+        if (!foot || !(foot->signedDistance < best)) continue;
+        best = foot->signedDistance;
+        m.distance[i] = best;
+        m.nearest[i] = static_cast<int>(j);
+        m.closest.row(i) = others[j].pose.apply(foot->position).transpose();
+      }
+      if (options.alongNormal) {
+        const Eigen::Vector3d nrm = m.normals.row(i).transpose();
+        const bool inside = best < 0;
+        const Eigen::Vector3d dir = inside ? Eigen::Vector3d(-nrm) : nrm;
+        double hit = kInf;
+        for (std::size_t j = 0; j < nb; ++j) {
+          if (!active[j]) continue;
+          const auto t = others[j].bone->intersect(toBone[j].apply(x), toBone[j].applyToVector(dir), 0,
+                                                   options.maxDistance);
+          if (t && *t < hit) hit = *t;
+        }
+        if (std::isfinite(hit)) m.normalDistance[i] = inside ? -hit : hit;
+      }
+    }
+  });
+  m.penetrating = static_cast<int>((m.distance.array() < 0).count());
+  return m;
+}
+
+ContactRegion contactRegion(const Eigen::MatrixX3d& V, const Eigen::MatrixX3i& F, const Eigen::VectorXd& d,
+                            double threshold, double farValue) {
+  if (!std::isfinite(threshold)) CARPUS_THROW_INPUT("contact region: the threshold must be finite");
+  checkMesh(V, F, d);
+  ContactRegion r;
+  r.threshold = threshold;
+  Eigen::Vector3d moment = Eigen::Vector3d::Zero();
+  double integral = 0;
+  for (Eigen::Index f = 0; f < F.rows(); ++f) {
+    double phi[3];
+    Eigen::Vector3d p[3];
+    bool any = false;
+    for (int k = 0; k < 3; ++k) {
+      const double dk = std::isfinite(d[F(f, k)]) ? d[F(f, k)] : farValue;
+      phi[k] = dk - threshold;
+      p[k] = V.row(F(f, k)).transpose();
+      any = any || phi[k] <= 0;
+    }
+    if (!any) continue;
+    clipTriangle(p, phi, threshold, r.area, moment, integral);
+  }
+  if (r.area > 0) {
+    r.centroid = moment / r.area;
+    r.meanDistance = integral / r.area;
+  }
+  return r;
+}
+
+std::optional<double> thresholdForArea(const Eigen::MatrixX3d& V, const Eigen::MatrixX3i& F, const Eigen::VectorXd& d,
+                                       double targetArea, double farValue, double lo, double hi) {
+  if (!(targetArea > 0) || !std::isfinite(targetArea))
+    CARPUS_THROW_INPUT("threshold for a contact area: the target area must be a positive number, got ", targetArea);
+  if (!(lo < hi)) CARPUS_THROW_INPUT("threshold for a contact area: empty interval [", lo, ", ", hi, "]");
+  checkMesh(V, F, d);
+  // Only triangles with a vertex below hi can contribute.
+  std::vector<Eigen::Index> keep;
+  for (Eigen::Index f = 0; f < F.rows(); ++f) {
+    const double m = std::min({d[F(f, 0)], d[F(f, 1)], d[F(f, 2)]});
+    if (m <= hi) keep.push_back(f);
+  }
+  Eigen::MatrixX3i G(static_cast<Eigen::Index>(keep.size()), 3);
+  for (std::size_t i = 0; i < keep.size(); ++i) G.row(static_cast<Eigen::Index>(i)) = F.row(keep[i]);
+  auto area = [&](double t) { return contactRegion(V, G, d, t, farValue).area; };
+  if (area(hi) < targetArea) return std::nullopt;
+  if (area(lo) >= targetArea) return lo;
+  while (hi - lo > 1e-6) {
+    const double mid = 0.5 * (lo + hi);
+    (area(mid) < targetArea ? lo : hi) = mid;
+  }
+  return 0.5 * (lo + hi);
+}
+
+ClosestPair closestPair(const PosedBone& A, const PosedBone& B, const DistanceMap& map) {
+  if (!A.bone || !B.bone) CARPUS_THROW_INPUT("closest pair: a null bone");
+  if (map.distance.size() != A.bone->samples().rows())
+    CARPUS_THROW_INPUT("closest pair: the distance map does not belong to bone '", A.bone->name(), "'");
+  ClosestPair out;
+  if (map.distance.size() == 0) return out;
+  Eigen::Index i = 0;
+  const double best = map.distance.minCoeff(&i);
+  if (!std::isfinite(best)) return out;
+  out.distance = best;
+  out.onA = map.points.row(i).transpose();
+  out.onB = map.closest.row(i).transpose();
+  if (best < 0) {
+    out.interpenetrating = true;
+    return out;
+  }
+  // Alternating projections: each half-step cannot increase |pA - pB|.
+  const RigidTransform toA = A.pose.inverse(), toB = B.pose.inverse();
+  Eigen::Vector3d pA = out.onA, pB = out.onB;
+  double dist = (pA - pB).norm(), best2 = dist;
+  Eigen::Vector3d bestA = pA, bestB = pB;
+  const double scale = std::max(1.0, A.bone->bounds().diagonal().norm());
+  for (int it = 1; it <= 500; ++it) {
+    out.iterations = it;
+    const auto fa = A.bone->closestPoint(toA.apply(pB));
+    const Eigen::Vector3d nA = A.pose.apply(fa->position);
+    const auto fb = B.bone->closestPoint(toB.apply(nA));
+    const Eigen::Vector3d nB = B.pose.apply(fb->position);
+    const double nd = (nA - nB).norm();
+    if (fb->signedDistance < 0) break;  // the projection walked into B: keep the sample answer
+    const double moved = std::max((nA - pA).norm(), (nB - pB).norm());
+    pA = nA;
+    pB = nB;
+    if (nd < best2) {
+      best2 = nd;
+      bestA = nA;
+      bestB = nB;
+    }
+    // Linear convergence; the exact closest points are accurate to ~1e-12 relative.
+    if (moved < 1e-10 * scale) {
+      out.refined = true;
+      break;
+    }
+  }
+  dist = best2;
+  pA = bestA;
+  pB = bestB;
+  if (dist <= out.distance) {
+    out.distance = dist;
+    out.onA = pA;
+    out.onB = pB;
+  }
+  return out;
+}
+
+}  // namespace carpus::analysis
+
+// ---------------------------------------------------------------------------------------------
+// ContactField
+
+namespace carpus::analysis {
+
+struct ContactField::Impl {
+  PosedBone A, B;
+  RigidTransform toA, toB;
+  const DistanceMap* map = nullptr;
+  double farValue = 0;
+  mutable std::unordered_map<std::uint64_t, double> midpoints;
+  mutable int queries = 0;
+
+  double value(int i) const {
+    const double d = map->distance[i];
+    return std::isfinite(d) ? d : farValue;
+  }
+
+  double midpoint(int i, int j) const {
+    const auto key = (static_cast<std::uint64_t>(std::min(i, j)) << 32) | static_cast<std::uint64_t>(std::max(i, j));
+    const auto it = midpoints.find(key);
+    if (it != midpoints.end()) return it->second;
+    ++queries;
+    Eigen::Vector3d p = 0.5 * (map->points.row(i) + map->points.row(j)).transpose();
+    const Bone& a = *A.bone;
+    if (a.isSmooth()) {
+      BoneFoot seed;
+      seed.site = a.sampleSites()[static_cast<std::size_t>(i)];
+      p = A.pose.apply(a.closestPointFrom(toA.apply(p), seed).position);
+    }
+    const auto f = B.bone->closestPoint(toB.apply(p), farValue);
+    const double d = f ? f->signedDistance : farValue;
+    midpoints.emplace(key, d);
+    return d;
+  }
+};
+
+ContactField::ContactField(const PosedBone& A, const PosedBone& B, const DistanceMap& map) : impl_(std::make_unique<Impl>()) {
+  if (!A.bone || !B.bone) CARPUS_THROW_INPUT("contact field: a null bone");
+  if (map.distance.size() != A.bone->samples().rows() || map.points.rows() != map.distance.size())
+    CARPUS_THROW_INPUT("contact field: the distance map does not belong to bone '", A.bone->name(), "'");
+  impl_->A = A;
+  impl_->B = B;
+  impl_->toA = A.pose.inverse();
+  impl_->toB = B.pose.inverse();
+  impl_->map = &map;
+  impl_->farValue = map.maxDistance;
+}
+
+ContactField::~ContactField() = default;
+
+int ContactField::midpointQueries() const { return impl_->queries; }
+
+ContactRegion ContactField::region(double threshold) const {
+  if (!std::isfinite(threshold)) CARPUS_THROW_INPUT("contact region: the threshold must be finite");
+  const Impl& m = *impl_;
+  const Eigen::MatrixX3i& F = m.A.bone->triangles();
+  const Eigen::MatrixX3d& V = m.map->points;
+  constexpr int N = 8;  // sub-grid per side on triangles the iso-line crosses
+  ContactRegion r;
+  r.threshold = threshold;
+  Eigen::Vector3d moment = Eigen::Vector3d::Zero();
+  double integral = 0;
+  for (Eigen::Index f = 0; f < F.rows(); ++f) {
+    const int i0 = F(f, 0), i1 = F(f, 1), i2 = F(f, 2);
+    const double d0 = m.value(i0), d1 = m.value(i1), d2 = m.value(i2);
+    const double lo = std::min({d0, d1, d2}), hi = std::max({d0, d1, d2});
+    if (lo > threshold) continue;
+    const Eigen::Vector3d p[3] = {V.row(i0).transpose(), V.row(i1).transpose(), V.row(i2).transpose()};
+    const bool far = !std::isfinite(m.map->distance[i0]) || !std::isfinite(m.map->distance[i1]) ||
+                     !std::isfinite(m.map->distance[i2]);
+    if (hi <= threshold || far) {
+      const double phi[3] = {d0 - threshold, d1 - threshold, d2 - threshold};
+      clipTriangle(p, phi, threshold, r.area, moment, integral);
+      continue;
+    }
+    const double m01 = m.midpoint(i0, i1), m12 = m.midpoint(i1, i2), m20 = m.midpoint(i2, i0);
+    auto q = [&](double l0, double l1) {
+      const double l2 = 1 - l0 - l1;
+      return d0 * l0 * (2 * l0 - 1) + d1 * l1 * (2 * l1 - 1) + d2 * l2 * (2 * l2 - 1) + 4 * (m01 * l0 * l1 + m12 * l1 * l2 + m20 * l2 * l0);
+    };
+    // Grid node (a, b): barycentric l1 = a / N, l2 = b / N.
+    double val[N + 1][N + 1];
+    Eigen::Vector3d pos[N + 1][N + 1];
+    for (int a = 0; a <= N; ++a)
+      for (int b = 0; a + b <= N; ++b) {
+        const double l1 = static_cast<double>(a) / N, l2 = static_cast<double>(b) / N, l0 = 1 - l1 - l2;
+        val[a][b] = q(l0, l1) - threshold;
+        pos[a][b] = l0 * p[0] + l1 * p[1] + l2 * p[2];
+      }
+    for (int a = 0; a < N; ++a)
+      for (int b = 0; a + b < N; ++b) {
+        {
+          const Eigen::Vector3d sp[3] = {pos[a][b], pos[a + 1][b], pos[a][b + 1]};
+          const double sv[3] = {val[a][b], val[a + 1][b], val[a][b + 1]};
+          clipTriangle(sp, sv, threshold, r.area, moment, integral);
+        }
+        if (a + b + 1 < N) {
+          const Eigen::Vector3d sp[3] = {pos[a + 1][b], pos[a + 1][b + 1], pos[a][b + 1]};
+          const double sv[3] = {val[a + 1][b], val[a + 1][b + 1], val[a][b + 1]};
+          clipTriangle(sp, sv, threshold, r.area, moment, integral);
+        }
+      }
+  }
+  if (r.area > 0) {
+    r.centroid = moment / r.area;
+    r.meanDistance = integral / r.area;
+  }
+  return r;
+}
+
+std::optional<double> ContactField::thresholdForArea(double targetArea, double lo, double hi) const {
+  if (!(targetArea > 0) || !std::isfinite(targetArea))
+    CARPUS_THROW_INPUT("threshold for a contact area: the target area must be a positive number, got ", targetArea);
+  if (!(lo < hi)) CARPUS_THROW_INPUT("threshold for a contact area: empty interval [", lo, ", ", hi, "]");
+  if (hi >= impl_->farValue)
+    CARPUS_THROW_INPUT("threshold for a contact area: the interval end ", hi, " mm must be below the distance map's cut-off ",
+                       impl_->farValue, " mm");
+  if (region(hi).area < targetArea) return std::nullopt;
+  if (region(lo).area >= targetArea) return lo;
+  while (hi - lo > 1e-6) {
+    const double mid = 0.5 * (lo + hi);
+    (region(mid).area < targetArea ? lo : hi) = mid;
+  }
+  return 0.5 * (lo + hi);
+}
+
+}  // namespace carpus::analysis
