@@ -251,7 +251,9 @@ struct SurfaceQuery::Impl {
       H << J.du.dot(J.du) + J.duu.dot(r), J.du.dot(J.dv) + J.duv.dot(r), J.du.dot(J.dv) + J.duv.dot(r),
           J.dv.dot(J.dv) + J.dvv.dot(r);
       Eigen::Vector2d step;
-      if (H.determinant() > 0 && H(0, 0) > 0) {
+      const bool positive = H.determinant() > 0 && H(0, 0) > 0;
+      bool alongBoundary = false;
+      if (positive) {
         step = -H.inverse() * g;
       } else {  // Gauss-Newton
         Eigen::Matrix2d JtJ;
@@ -263,6 +265,7 @@ struct SurfaceQuery::Impl {
       if (atlas.chart(v).boundary && std::abs(w0.imag()) <= 1e-14 && w0.imag() + step[1] < 0) {
         const double huu = H(0, 0) > 0 ? H(0, 0) : J.du.dot(J.du);
         step = Eigen::Vector2d(-g[0] / huu, 0.0);
+        alongBoundary = true;
       }
       if (!step.allFinite()) break;
       double len = step.norm();
@@ -277,6 +280,57 @@ struct SurfaceQuery::Impl {
         if (an > 0.97) wn *= 0.97 / an;
         return atlas.fromChart(v, wn);
       };
+      if (positive && !alongBoundary && len < 0.05) {
+        // A small step of a positive definite model: Newton on the local quadratic model
+        // S~(d) = S + S_u d_u + S_v d_v + (S_uu d_u^2 + 2 S_uv d_u d_v + S_vv d_v^2) / 2 of the surface
+        // (the derivatives at hand, no evaluation), so that the step errs by O(|d|^3) instead of the
+        // O(|d|^2) of the Newton step on |S - x|^2.
+        Eigen::Vector2d d = step;
+        Eigen::Vector3d Sd, Du, Dv;
+        auto model = [&](const Eigen::Vector2d& e) {
+          Du = J.du + J.duu * e[0] + J.duv * e[1];
+          Dv = J.dv + J.duv * e[0] + J.dvv * e[1];
+          Sd = J.position + J.du * e[0] + J.dv * e[1] +
+               0.5 * (J.duu * (e[0] * e[0]) + 2.0 * J.duv * (e[0] * e[1]) + J.dvv * (e[1] * e[1]));
+        };
+        for (int mi = 0; mi < 2; ++mi) {
+          model(d);
+          const Eigen::Vector3d rt = Sd - x;
+          const Eigen::Vector2d gt(Du.dot(rt), Dv.dot(rt));
+          const double h00 = Du.dot(Du) + J.duu.dot(rt), h01 = Du.dot(Dv) + J.duv.dot(rt),
+                       h11 = Dv.dot(Dv) + J.dvv.dot(rt);
+          const double det = h00 * h11 - h01 * h01;
+          if (!(det > 0 && h00 > 0)) break;
+          const Eigen::Vector2d dn = d - Eigen::Vector2d(h11 * gt[0] - h01 * gt[1], h00 * gt[1] - h01 * gt[0]) / det;
+          if (!dn.allFinite() || (dn - step).norm() > 0.5 * len + 1e-300) break;  // model step far from Newton's: keep Newton's
+          d = dn;
+        }
+        step = d;
+        // The foot error left after this step is ~ |S'''| |step|^3: stop after a step of 1e-5 of the
+        // surface size (at least as accurate as the quadratic stop below, one evaluation earlier).
+        if (predicted <= 1e6 * stepTol) {
+          const Complex wn = w0 + Complex(step[0], step[1]);
+          p = moveTo(step);
+          out.converged = true;
+          model(step);
+          out.normal = Du.cross(Dv);
+          out.haveNormal = true;
+          // Position from the model (error ~ |S'''| |step|^3 / 6, below 1e-12 of the size) unless
+          // moveTo clamped the step.
+          if (absFast(wn) <= 0.97 && (!atlas.chart(v).boundary || wn.imag() >= 0)) {
+            Sp = Sd;
+            f = (Sd - x).squaredNorm();
+            havePosition = true;
+          } else {
+            havePosition = false;
+          }
+          break;
+        }
+        p = moveTo(step);
+        havePosition = false;
+        trust = std::min(0.5, std::max(trust, 2 * len));
+        continue;
+      }
       // The foot error left after this step is ~ curvature * predicted^2, and the distance error is
       // second order in the foot error: stop after a step of 1e-6 of the surface size.
       if (predicted <= 1e6 * stepTol && len < trust) {
@@ -296,7 +350,7 @@ struct SurfaceQuery::Impl {
       bool accepted = false;
       SurfacePoint pn;
       Eigen::Vector3d Sn;
-      if (len < 0.05 && H.determinant() > 0 && H(0, 0) > 0) {
+      if (len < 0.05 && positive) {
         p = moveTo(step);
         havePosition = false;
         trust = std::min(0.5, std::max(trust, 2 * len));
