@@ -504,6 +504,9 @@ Plane planeOf(const Eigen::Vector2d& a, const Eigen::Vector2d& b, const Eigen::V
   return {fa, gx, gy};
 }
 
+// Shade of a surface whose normal makes cosine = |n . light| with the light: ambient at 0, exactly 1 at 1.
+double lambert(double cosine, double ambient) { return 1 - (1 - ambient) * (1 - std::min(cosine, 1.0)); }
+
 // Per-vertex Lambert intensities (headlight along -forward, two-sided).
 Eigen::VectorXd vertexIntensity(const Eigen::MatrixX3d& V, const Eigen::MatrixX3i& F, const RenderOptions& o,
                                 const Eigen::Vector3d& forward) {
@@ -517,7 +520,7 @@ Eigen::VectorXd vertexIntensity(const Eigen::MatrixX3d& V, const Eigen::MatrixX3
   }
   for (Eigen::Index i = 0; i < V.rows(); ++i) {
     const double len = N.row(i).norm();
-    if (len > 0) intensity[i] = o.ambient + (1 - o.ambient) * std::abs(N.row(i).dot(forward.transpose()) / len);
+    if (len > 0) intensity[i] = lambert(std::abs(N.row(i).dot(forward.transpose()) / len), o.ambient);
   }
   return intensity;
 }
@@ -580,7 +583,7 @@ class Rasterizer {
       if (o.lighting && !o.smoothNormals) {
         const Eigen::Vector3d A = V.row(v[0]), B = V.row(v[1]), C = V.row(v[2]);
         const Eigen::Vector3d n = (B - A).cross(C - A);
-        t.i0 = n.norm() > 0 ? o.ambient + (1 - o.ambient) * std::abs(n.normalized().dot(view_.forward)) : 1.0;
+        t.i0 = n.norm() > 0 ? lambert(std::abs(n.normalized().dot(view_.forward)), o.ambient) : 1.0;
       } else {
         const Plane pi = planeOf(a, b, c, I[v[0]], I[v[1]], I[v[2]], twiceArea);
         t.i0 = pi.f0;
