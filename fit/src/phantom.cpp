@@ -328,7 +328,241 @@ ShapeDef radius(Params& P) {
   return s;
 }
 
-const std::vector<std::string> kNames = {"scaphoid", "lunate", "capitate", "torus", "radius"};
+// --- Shapes of the phantom wrist (docs/phantom.md, "Phantom wrist"). Closed carpals: blended
+// ellipsoids; "ulna" and "metacarpal": open long-bone ends cut at low z like the radius.
+
+ShapeDef triquetrum(Params& P) {
+  const double rx = P("radial_lobe_half_width", 5.5);
+  const double ry = P("radial_lobe_half_depth", 5.5);
+  const double rz = P("radial_lobe_half_height", 6.0);
+  const double rcx = P("radial_lobe_center_x", 2.0);
+  const double ux = P("ulnar_lobe_half_width", 4.0);
+  const double uy = P("ulnar_lobe_half_depth", 4.2);
+  const double uz = P("ulnar_lobe_half_height", 4.5);
+  const double ucx = P("ulnar_lobe_center_x", -4.0);
+  const double ucz = P("ulnar_lobe_center_z", -1.5);
+  const double k = P("blend", 1.2);
+  ShapeDef s;
+  s.kUnion = k;
+  const Eigen::Vector3d cr(rcx, 0, 0), cu(ucx, 0, ucz);
+  s.unite.push_back(ellipsoid(cr, {rx, ry, rz}));
+  s.unite.push_back(ellipsoid(cu, {ux, uy, uz}));
+  const Eigen::Vector3d mid = 0.5 * (cr + cu);
+  s.landmarks = {{"radial_facet", cr, Eigen::Vector3d::UnitX()},
+                 {"ulnar_tip", cu, -Eigen::Vector3d::UnitX()},
+                 {"distal_facet", cr, Eigen::Vector3d::UnitZ()},
+                 {"proximal_side", mid, -Eigen::Vector3d::UnitZ()},
+                 {"dorsal_ridge", mid, Eigen::Vector3d::UnitY()},
+                 {"pisiform_facet", mid, -Eigen::Vector3d::UnitY()}};
+  s.sweep.a = cu - Eigen::Vector3d(0.55 * ux, 0, 0);
+  s.sweep.b = cr + Eigen::Vector3d(0.55 * rx, 0, 0);
+  s.sweep.c = 0.5 * (s.sweep.a + s.sweep.b);
+  s.sweep.reference = Eigen::Vector3d::UnitZ();
+  s.sweep.nStations = 5;
+  return s;
+}
+
+ShapeDef pisiform(Params& P) {
+  const double bx = P("body_half_width", 4.2);
+  const double by = P("body_half_depth", 3.8);
+  const double bz = P("body_half_height", 5.0);
+  const double tr = P("tip_radius", 3.0);
+  const double ty = P("tip_center_y", -1.8);
+  const double tz = P("tip_center_z", 2.8);
+  const double k = P("blend", 1.0);
+  ShapeDef s;
+  s.kUnion = k;
+  const Eigen::Vector3d cb = Eigen::Vector3d::Zero(), ct(0, ty, tz);
+  s.unite.push_back(ellipsoid(cb, {bx, by, bz}));
+  s.unite.push_back(ellipsoid(ct, {tr, tr, tr}));
+  s.landmarks = {{"proximal_pole", cb, -Eigen::Vector3d::UnitZ()},
+                 {"distal_tip", ct, Eigen::Vector3d(0, -0.3, 1).normalized()},
+                 {"triquetral_facet", cb, Eigen::Vector3d::UnitY()},
+                 {"palmar_side", cb, -Eigen::Vector3d::UnitY()},
+                 {"radial_side", cb, Eigen::Vector3d::UnitX()},
+                 {"ulnar_side", cb, -Eigen::Vector3d::UnitX()}};
+  s.sweep.a = Eigen::Vector3d(0, 0, -0.6 * bz);
+  s.sweep.b = Eigen::Vector3d(0, 0.7 * ty, tz + 0.4 * tr);
+  s.sweep.c = 0.5 * (s.sweep.a + s.sweep.b);
+  s.sweep.reference = Eigen::Vector3d::UnitX();
+  s.sweep.nStations = 5;
+  return s;
+}
+
+ShapeDef trapezium(Params& P) {
+  const double bx = P("body_half_width", 7.0);
+  const double by = P("body_half_depth", 6.0);
+  const double bz = P("body_half_height", 6.0);
+  const double tx = P("tubercle_half_width", 3.0);
+  const double ty = P("tubercle_half_depth", 3.5);
+  const double tz = P("tubercle_half_height", 4.5);
+  const double tcx = P("tubercle_center_x", 1.0);
+  const double tcy = P("tubercle_center_y", -5.0);
+  const double k = P("blend", 1.2);
+  ShapeDef s;
+  s.kUnion = k;
+  const Eigen::Vector3d cb = Eigen::Vector3d::Zero(), ct(tcx, tcy, 0.5);
+  s.unite.push_back(ellipsoid(cb, {bx, by, bz}));
+  s.unite.push_back(ellipsoid(ct, {tx, ty, tz}));
+  s.landmarks = {{"distal_saddle", cb, Eigen::Vector3d(0.3, 0, 1).normalized()},
+                 {"proximal_facet", cb, -Eigen::Vector3d::UnitZ()},
+                 {"tubercle", ct, -Eigen::Vector3d::UnitY()},
+                 {"dorsal_side", cb, Eigen::Vector3d::UnitY()},
+                 {"radial_side", cb, Eigen::Vector3d::UnitX()},
+                 {"ulnar_facet", cb, -Eigen::Vector3d::UnitX()}};
+  s.sweep.a = Eigen::Vector3d(-0.6 * bx, 0, 0);
+  s.sweep.b = Eigen::Vector3d(0.6 * bx, 0, 0);
+  s.sweep.c = Eigen::Vector3d::Zero();
+  s.sweep.reference = Eigen::Vector3d::UnitY();
+  s.sweep.nStations = 5;
+  return s;
+}
+
+ShapeDef trapezoid(Params& P) {
+  const double dx = P("dorsal_half_width", 5.0);
+  const double dy = P("dorsal_half_depth", 4.2);
+  const double dz = P("dorsal_half_height", 5.0);
+  const double dcy = P("dorsal_center_y", 2.5);
+  const double px = P("palmar_half_width", 3.6);
+  const double py = P("palmar_half_depth", 3.6);
+  const double pz = P("palmar_half_height", 4.0);
+  const double pcy = P("palmar_center_y", -3.0);
+  const double k = P("blend", 1.0);
+  ShapeDef s;
+  s.kUnion = k;
+  const Eigen::Vector3d cd(0, dcy, 0), cp(0, pcy, 0);
+  s.unite.push_back(ellipsoid(cd, {dx, dy, dz}));
+  s.unite.push_back(ellipsoid(cp, {px, py, pz}));
+  const Eigen::Vector3d mid = 0.5 * (cd + cp);
+  s.landmarks = {{"dorsal_side", cd, Eigen::Vector3d::UnitY()},
+                 {"palmar_tip", cp, -Eigen::Vector3d::UnitY()},
+                 {"proximal_facet", cd, -Eigen::Vector3d::UnitZ()},
+                 {"distal_facet", cd, Eigen::Vector3d::UnitZ()},
+                 {"radial_facet", mid, Eigen::Vector3d::UnitX()},
+                 {"ulnar_facet", mid, -Eigen::Vector3d::UnitX()}};
+  s.sweep.a = cp - Eigen::Vector3d(0, 0.55 * py, 0);
+  s.sweep.b = cd + Eigen::Vector3d(0, 0.55 * dy, 0);
+  s.sweep.c = 0.5 * (s.sweep.a + s.sweep.b);
+  s.sweep.reference = Eigen::Vector3d::UnitX();
+  s.sweep.nStations = 5;
+  return s;
+}
+
+ShapeDef hamate(Params& P) {
+  const double bx = P("body_half_width", 6.0);
+  const double by = P("body_half_depth", 7.0);
+  const double bz = P("body_half_height", 8.0);
+  const double ax = P("apex_half_width", 4.0);
+  const double ay = P("apex_half_depth", 4.5);
+  const double az = P("apex_half_height", 5.0);
+  const double acx = P("apex_center_x", 1.0);
+  const double acz = P("apex_center_z", -6.5);
+  const double hx = P("hook_half_width", 2.2);
+  const double hy = P("hook_half_depth", 4.0);
+  const double hz = P("hook_half_height", 3.5);
+  const double hcx = P("hook_center_x", 1.5);
+  const double hcy = P("hook_center_y", -6.5);
+  const double hcz = P("hook_center_z", 3.0);
+  const double k = P("blend", 1.0);
+  ShapeDef s;
+  s.kUnion = k;
+  const Eigen::Vector3d cb = Eigen::Vector3d::Zero(), ca(acx, 0, acz), ch(hcx, hcy, hcz);
+  s.unite.push_back(ellipsoid(cb, {bx, by, bz}));
+  s.unite.push_back(ellipsoid(ca, {ax, ay, az}));
+  s.unite.push_back(ellipsoid(ch, {hx, hy, hz}));
+  s.landmarks = {{"proximal_apex", ca, -Eigen::Vector3d::UnitZ()},
+                 {"distal_base", cb, Eigen::Vector3d::UnitZ()},
+                 {"hook_tip", ch, -Eigen::Vector3d::UnitY()},
+                 {"dorsal_side", cb, Eigen::Vector3d::UnitY()},
+                 {"radial_facet", cb, Eigen::Vector3d::UnitX()},
+                 {"ulnar_side", cb, -Eigen::Vector3d::UnitX()}};
+  s.sweep.a = ca - Eigen::Vector3d(0, 0, 0.55 * az);
+  s.sweep.b = cb + Eigen::Vector3d(0, 0, 0.6 * bz);
+  s.sweep.c = 0.5 * (s.sweep.a + s.sweep.b);
+  s.sweep.reference = Eigen::Vector3d::UnitX();
+  s.sweep.nStations = 5;
+  return s;
+}
+
+ShapeDef ulna(Params& P) {
+  const double sx = P("shaft_half_width", 5.5);
+  const double sy = P("shaft_half_depth", 5.5);
+  const double sz = P("shaft_half_length", 40.0);
+  const double stop = P("shaft_top_z", 2.0);
+  const double hx = P("head_half_width", 8.0);
+  const double hy = P("head_half_depth", 8.0);
+  const double hz = P("head_half_height", 6.0);
+  const double hcz = P("head_center_z", -3.0);
+  const double yx = P("styloid_center_x", -5.0);
+  const double yy = P("styloid_center_y", 2.0);
+  const double yz = P("styloid_center_z", 1.0);
+  const double yr = P("styloid_radius", 3.0);
+  const double yh = P("styloid_half_height", 4.5);
+  const double cut = P("cut_z", -22.0);
+  const double k = P("blend", 1.5);
+  ShapeDef s;
+  s.kUnion = k;
+  s.open = true;
+  s.cut = cut;
+  const Eigen::Vector3d ch(0, 0, hcz), cy(yx, yy, yz);
+  s.unite.push_back(ellipsoid(Eigen::Vector3d(0, 0, stop - sz), {sx, sy, sz}));
+  s.unite.push_back(ellipsoid(ch, {hx, hy, hz}));
+  s.unite.push_back(ellipsoid(cy, {yr, 1.15 * yr, yh}));
+  const Eigen::Vector3d shaft(0, 0, cut + 4.0);
+  s.landmarks = {{"ulnar_styloid", cy, Eigen::Vector3d(-0.3, 0, 1).normalized()},
+                 {"head_distal", ch, Eigen::Vector3d::UnitZ()},
+                 {"head_radial", ch, Eigen::Vector3d::UnitX()},
+                 {"head_dorsal", ch, Eigen::Vector3d::UnitY()},
+                 {"shaft_radial", shaft, Eigen::Vector3d::UnitX()},
+                 {"shaft_ulnar", shaft, -Eigen::Vector3d::UnitX()}};
+  s.sweep.a = Eigen::Vector3d(0, 0, cut);
+  s.sweep.b = Eigen::Vector3d(0, 0, hcz + 0.55 * hz);
+  s.sweep.c = Eigen::Vector3d(0, 0, 0.5 * (cut + s.sweep.b.z()));
+  s.sweep.reference = Eigen::Vector3d::UnitX();
+  s.sweep.nStations = 5;
+  s.sweep.openStart = true;
+  return s;
+}
+
+/// A metacarpal base. Shape frame: z from the shaft towards the base (proximal in the hand), y
+/// dorsal, x ulnar for a right hand (the anatomical frame turned 180 degrees about y), so that the
+/// cut through the shaft lies at low z as for the radius.
+ShapeDef metacarpal(Params& P) {
+  const double bx = P("base_half_width", 7.0);
+  const double by = P("base_half_depth", 6.5);
+  const double bz = P("base_half_height", 5.0);
+  const double sx = P("shaft_half_width", 4.0);
+  const double sy = P("shaft_half_depth", 3.8);
+  const double sz = P("shaft_half_length", 30.0);
+  const double stop = P("shaft_top_z", 4.0);
+  const double cut = P("cut_z", -16.0);
+  const double k = P("blend", 1.5);
+  ShapeDef s;
+  s.kUnion = k;
+  s.open = true;
+  s.cut = cut;
+  const Eigen::Vector3d cb = Eigen::Vector3d::Zero();
+  s.unite.push_back(ellipsoid(Eigen::Vector3d(0, 0, stop - sz), {sx, sy, sz}));
+  s.unite.push_back(ellipsoid(cb, {bx, by, bz}));
+  const Eigen::Vector3d shaft(0, 0, cut + 4.0);
+  s.landmarks = {{"base_apex", cb, Eigen::Vector3d::UnitZ()},
+                 {"base_dorsal", cb, Eigen::Vector3d::UnitY()},
+                 {"base_palmar", cb, -Eigen::Vector3d::UnitY()},
+                 {"base_side_px", cb, Eigen::Vector3d::UnitX()},
+                 {"base_side_nx", cb, -Eigen::Vector3d::UnitX()},
+                 {"shaft_dorsal", shaft, Eigen::Vector3d::UnitY()}};
+  s.sweep.a = Eigen::Vector3d(0, 0, cut);
+  s.sweep.b = Eigen::Vector3d(0, 0, 0.55 * bz);
+  s.sweep.c = Eigen::Vector3d(0, 0, 0.5 * (cut + s.sweep.b.z()));
+  s.sweep.reference = Eigen::Vector3d::UnitX();
+  s.sweep.nStations = 5;
+  s.sweep.openStart = true;
+  return s;
+}
+
+const std::vector<std::string> kNames = {"scaphoid",  "lunate",    "capitate", "torus",
+                                          "radius",    "triquetrum", "pisiform", "trapezium",
+                                          "trapezoid", "hamate",    "ulna",     "metacarpal"};
 
 std::string joinedNames(const std::vector<std::string>& names) {
   std::string s;
@@ -785,7 +1019,14 @@ PhantomShape makeShape(const std::string& name, const ShapeVariation& v) {
   else if (name == "lunate") impl->def = lunate(P);
   else if (name == "capitate") impl->def = capitate(P);
   else if (name == "torus") impl->def = torusShape(P);
-  else impl->def = radius(P);
+  else if (name == "radius") impl->def = radius(P);
+  else if (name == "triquetrum") impl->def = triquetrum(P);
+  else if (name == "pisiform") impl->def = pisiform(P);
+  else if (name == "trapezium") impl->def = trapezium(P);
+  else if (name == "trapezoid") impl->def = trapezoid(P);
+  else if (name == "hamate") impl->def = hamate(P);
+  else if (name == "ulna") impl->def = ulna(P);
+  else impl->def = metacarpal(P);
   impl->parameters = P.list_;
   impl->D = v.scale * v.proportions.cwiseProduct(stretch);
   impl->g = std::cbrt(impl->D.prod());

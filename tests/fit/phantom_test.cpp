@@ -73,9 +73,12 @@ std::vector<PhantomShape> allShapes(const ShapeVariation& v = {}) {
 // ------------------------------------------------------------------------------------------------
 
 TEST(PhantomShape, UnknownNameAndBadVariationAreRejected) {
-  EXPECT_EQ(phantomShapeNames(), (std::vector<std::string>{"scaphoid", "lunate", "capitate", "torus", "radius"}));
-  EXPECT_EQ(messageOf([] { makeShape("hamate"); }),
-            "unknown phantom shape 'hamate'; known shapes: scaphoid, lunate, capitate, torus, radius");
+  EXPECT_EQ(phantomShapeNames(),
+            (std::vector<std::string>{"scaphoid", "lunate", "capitate", "torus", "radius", "triquetrum", "pisiform",
+                                      "trapezium", "trapezoid", "hamate", "ulna", "metacarpal"}));
+  EXPECT_EQ(messageOf([] { makeShape("sesamoid"); }),
+            "unknown phantom shape 'sesamoid'; known shapes: scaphoid, lunate, capitate, torus, radius, triquetrum, "
+            "pisiform, trapezium, trapezoid, hamate, ulna, metacarpal");
   ShapeVariation v;
   v.scale = -1;
   EXPECT_NE(messageOf([&] { makeShape("lunate", v); }).find("variation.scale is -1"), std::string::npos);

@@ -1,12 +1,15 @@
 // Phantom bones with known ground truth, for tests, benchmarks and the demo: carpal-sized smooth
-// implicit surfaces (scaphoid, lunate, capitate, a torus and a cut radius end), their exact closest
+// implicit surfaces (the eight carpals, a torus, and cut radius, ulna and metacarpal-base ends; a
+// whole phantom wrist built from them is in wrist_phantom.h), their exact closest
 // point, a fine truth mesh, a CT-style contour sampler (slices 1 mm apart, dense along contours,
 // noise, missing caps, spurious inner points, rigid motion), named landmarks, and a matching coarse
 // generator polyhedron per shape. Formulas and reproduction recipe: docs/phantom.md.
 //
 // Conventions: millimetres; the shape frame has z proximal -> distal, x radial, y dorsal (loosely,
 // these are phantoms); F(x) < 0 inside, |grad F| ~ 1 on the surface, outward normal = grad F / |grad F|.
-// The open shape ("radius") is the part z > cutHeight() of the zero set; its domain is F < 0, z > cut.
+// The open shapes ("radius", "ulna", "metacarpal") are the part z > cutHeight() of the zero set; their
+// domain is F < 0, z > cut. The metacarpal's frame is turned 180 degrees about y (z from the shaft to
+// the base, x ulnar), so that its cut is at low z too.
 #pragma once
 
 #include <Eigen/Core>
@@ -23,7 +26,9 @@
 
 namespace carpus::fit {
 
-/// The names makeShape() accepts: "scaphoid", "lunate", "capitate", "torus", "radius".
+/// The names makeShape() accepts: "scaphoid", "lunate", "capitate", "torus", "radius", then (added for
+/// the phantom wrist) "triquetrum", "pisiform", "trapezium", "trapezoid", "hamate", "ulna",
+/// "metacarpal".
 const std::vector<std::string>& phantomShapeNames();
 
 /// How one instance of a shape type differs from the nominal one.
@@ -67,10 +72,10 @@ class PhantomShape {
   const Eigen::Vector3d& axisScales() const;
 
   // --- topology and extent
-  bool isOpen() const;          ///< true for "radius"
+  bool isOpen() const;          ///< true for "radius", "ulna" and "metacarpal"
   double cutHeight() const;     ///< z of the cut plane (open shape); -infinity for closed shapes
   int genus() const;            ///< of the truth surface (1 for the torus, else 0)
-  int nBoundaryLoops() const;   ///< 1 for the open shape, else 0
+  int nBoundaryLoops() const;   ///< 1 for an open shape, else 0
   /// Box containing the truth surface with a margin (its z-minimum is cutHeight() for the open shape).
   const Eigen::AlignedBox3d& boundingBox() const;
 
@@ -121,7 +126,7 @@ class PhantomShape {
 };
 
 /// Builds the phantom `name` (see phantomShapeNames()). Throws InvalidInput for an unknown name
-/// ("unknown phantom shape 'x'; known shapes: scaphoid, lunate, capitate, torus, radius") or an
+/// ("unknown phantom shape 'x'; known shapes: scaphoid, lunate, ..., metacarpal") or an
 /// invalid variation (the message names the field, its value and the allowed range).
 PhantomShape makeShape(const std::string& name, const ShapeVariation& variation = {});
 
