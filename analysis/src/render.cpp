@@ -489,7 +489,7 @@ struct ShadedTriangle {
   double ax, ay;          // reference point (corner a)
   double v0, vx, vy;      // value (main mesh only)
   double i0, ix, iy;      // Lambert intensity
-  double gradient;        // |grad value| per sample pixel, for iso-lines
+  double pixelsPerValue;  // 1 / |grad value| in image pixels, for iso-lines
   int mesh;               // 0 = main mesh, k = context mesh k - 1
 };
 
@@ -578,7 +578,7 @@ class Rasterizer {
         t.v0 = pv.f0;
         t.vx = pv.fx;
         t.vy = pv.fy;
-        t.gradient = std::hypot(pv.fx, pv.fy);
+        t.pixelsPerValue = 1 / (std::hypot(pv.fx, pv.fy) * s_);  // inf for a constant value: no line unless on it
       }
       if (o.lighting && !o.smoothNormals) {
         const Eigen::Vector3d A = V.row(v[0]), B = V.row(v[1]), C = V.row(v[2]);
@@ -692,10 +692,9 @@ class Rasterizer {
     if (!o.isoValues.empty()) {
       // Distance to the iso-line in image pixels (the value is linear across the triangle), and the
       // fraction of a pixel-wide box filter the line of width isoLineWidth covers.
-      const double gradientPerPixel = tri.gradient * s_;
       double coverage = 0;
       for (double iso : o.isoValues)
-        coverage = std::max(coverage, clamp01(0.5 * o.isoLineWidth + 0.5 - std::abs(v - iso) / gradientPerPixel));
+        coverage = std::max(coverage, clamp01(0.5 * o.isoLineWidth + 0.5 - std::abs(v - iso) * tri.pixelsPerValue));
       if (coverage > 0) {
         const Colour line = toColour(o.isoColour);
         c = {c.r + coverage * (line.r - c.r), c.g + coverage * (line.g - c.g), c.b + coverage * (line.b - c.b)};
@@ -712,23 +711,29 @@ class Rasterizer {
     const int n = s * s;
     const Colour background = toColour(o.background);
     std::array<int, 16> ids{};
-    for (int y = sy0 / s; y < sy1 / s; ++y)
-      for (int x = 0; x < plot_.width; ++x) {
+    std::array<const int*, 4> sampleRows{};
+    for (int y = sy0 / s; y < sy1 / s; ++y) {
+      for (int j = 0; j < s; ++j)
+        sampleRows[static_cast<std::size_t>(j)] = id.data() + static_cast<std::size_t>(y * s + j - sy0) * static_cast<std::size_t>(width_);
+      std::uint8_t* out = image.rgb.data() + (static_cast<std::size_t>(plot_.y + y) * static_cast<std::size_t>(image.width) +
+                                              static_cast<std::size_t>(plot_.x)) * 3;
+      for (int x = 0; x < plot_.width; ++x, out += 3) {
+        const int first = sampleRows[0][x * s];
         bool uniform = true;
         for (int j = 0; j < s; ++j)
           for (int i = 0; i < s; ++i) {
-            const int t = id[static_cast<std::size_t>(y * s + j - sy0) * static_cast<std::size_t>(width_) +
-                             static_cast<std::size_t>(x * s + i)];
+            const int t = sampleRows[static_cast<std::size_t>(j)][x * s + i];
             ids[static_cast<std::size_t>(j * s + i)] = t;
-            uniform = uniform && t == ids[0];
+            uniform &= t == first;
           }
+        if (uniform && first < 0) continue;  // background, already there
         const double cx = (x + 0.5) * s, cy = (y + 0.5) * s;  // pixel centre in samples
         const auto colourOfId = [&](int t) {
           return t < 0 ? background : shadeAt(shading_[static_cast<std::size_t>(t)], cx, cy, o, contextColours);
         };
         Colour c;
         if (uniform) {
-          c = colourOfId(ids[0]);
+          c = colourOfId(first);
         } else {
           c = {0, 0, 0};
           for (int k = 0; k < n; ++k) {
@@ -739,8 +744,12 @@ class Rasterizer {
             c = {c.r + weight * ct.r, c.g + weight * ct.g, c.b + weight * ct.b};
           }
         }
-        image.set(plot_.x + x, plot_.y + y, toRgb(c));
+        const Rgb rgb = toRgb(c);
+        out[0] = rgb.r;
+        out[1] = rgb.g;
+        out[2] = rgb.b;
       }
+    }
   }
 
   PixelRect plot_;
