@@ -72,6 +72,7 @@ struct PointQueryState {
   double best = std::numeric_limits<double>::infinity();  // nearest triangle distance so far
   int bestTriangle = -1;
   const double* triVerts = nullptr;  // centred tessellation vertices, 9 per triangle
+  const double* spheres = nullptr;   // bounding sphere per triangle (centre, radius); with candidates only
   // Candidate collection (null: nearest triangle only). upper bounds the smooth distance d*:
   // min(initial bound, d_g + padTS[g]) over the triangles g seen; a triangle f can hold the smooth
   // foot only if d_f - padST[f] <= d* <= upper, and the culling radius is upper + padSTmax.
@@ -138,6 +139,12 @@ inline double pointTriangle2(const double* p, const double* a, const double* b, 
 bool pointQueryCallback(RTCPointQueryFunctionArguments* args) {
   auto* q = static_cast<PointQueryState*>(args->userPtr);
   const unsigned f = args->primID;
+  if (q->spheres) {  // bounding-sphere rejection: the triangle is farther than the current reach
+    const double* b = q->spheres + 4 * static_cast<std::size_t>(f);
+    const double e0 = q->x[0] - b[0], e1 = q->x[1] - b[1], e2 = q->x[2] - b[2];
+    const double lim = q->reach + b[3];
+    if (e0 * e0 + e1 * e1 + e2 * e2 > lim * lim) return false;
+  }
   const double* t = q->triVerts + 9 * static_cast<std::size_t>(f);
   double bary[3];
   const double d = std::sqrt(pointTriangle2(q->x.data(), t, t + 3, t + 6, bary));
@@ -192,6 +199,7 @@ struct SurfaceQuery::Impl {
   // padST[f]: every smooth point of f's parameter region is within padST[f] of triangle f;
   // padTS[f]: every point of triangle f is within padTS[f] of the smooth surface.
   std::vector<double> triVerts;  // centred, 9 per triangle
+  std::vector<double> spheres;   // bounding sphere per triangle: centroid, radius (rounded up)
   std::vector<float> padST, padTS;
   double padSTmax = 0;
   double floatPad = 0;
@@ -412,6 +420,7 @@ struct SurfaceQuery::Impl {
     PointQueryState st;
     st.x = x - centre;
     st.triVerts = triVerts.data();
+    st.spheres = spheres.data();
     st.padST = padST.data();
     st.padTS = padTS.data();
     st.padSTmax = padSTmax;
@@ -587,6 +596,14 @@ SurfaceQuery::SurfaceQuery(const ManifoldSurface& surface, const SurfaceQueryOpt
     for (int f = 0; f < nT; ++f)
       for (int k = 0; k < 3; ++k)
         for (int d = 0; d < 3; ++d) I.triVerts[9 * f + 3 * k + d] = I.vertices[3 * I.triangles[3 * f + k] + d];
+    I.spheres.resize(4 * static_cast<std::size_t>(nT));
+    for (int f = 0; f < nT; ++f) {
+      const Eigen::Map<const Eigen::Vector3d> a(&I.triVerts[9 * f]), b(&I.triVerts[9 * f + 3]), c(&I.triVerts[9 * f + 6]);
+      const Eigen::Vector3d m = (a + b + c) / 3.0;
+      const double rad = std::max({(a - m).norm(), (b - m).norm(), (c - m).norm()});
+      for (int d = 0; d < 3; ++d) I.spheres[4 * f + d] = m[d];
+      I.spheres[4 * f + 3] = rad * (1 + 1e-12) + 1e-12 * I.scale;
+    }
     double extent = 0;
     for (double v : I.vertices) extent = std::max(extent, std::abs(v));
     I.floatPad = 1e-6 * extent + 1e-9 * I.scale;

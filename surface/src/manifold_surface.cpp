@@ -52,7 +52,7 @@ struct Chain {
 };
 
 template <typename T>
-Chain<T> chainRule(const Holo& h, const T& fu, const T& fv, const T& fuu, const T& fuv, const T& fvv) {
+inline Chain<T> chainRule(const Holo& h, const T& fu, const T& fv, const T& fuu, const T& fuv, const T& fvv) {
   const double ax = h.d1.real(), ay = h.d1.imag();    // dw/dx
   const double bx = -h.d1.imag(), by = h.d1.real();   // dw/dy = i dw/dx
   const double cx = h.d2.real(), cy = h.d2.imag();    // d2w/dx2; d2w/dxdy = i d2w/dx2; d2w/dy2 = -d2w/dx2
@@ -62,6 +62,20 @@ Chain<T> chainRule(const Holo& h, const T& fu, const T& fv, const T& fuu, const 
   r.xx = fuu * (ax * ax) + fuv * (2 * ax * ay) + fvv * (ay * ay) + fu * cx + fv * cy;
   r.xy = fuu * (ax * bx) + fuv * (ax * by + ay * bx) + fvv * (ay * by) + fu * (-cy) + fv * cx;
   r.yy = fuu * (bx * bx) + fuv * (2 * bx * by) + fvv * (by * by) - fu * cx - fv * cy;
+  return r;
+}
+
+// chainRule when d2w/dzeta2 = 0 (w affine in the base coordinates).
+template <typename T>
+inline Chain<T> chainRuleAffine(const Holo& h, const T& fu, const T& fv, const T& fuu, const T& fuv, const T& fvv) {
+  const double ax = h.d1.real(), ay = h.d1.imag();
+  const double bx = -h.d1.imag(), by = h.d1.real();
+  Chain<T> r;
+  r.x = fu * ax + fv * ay;
+  r.y = fu * bx + fv * by;
+  r.xx = fuu * (ax * ax) + fuv * (2 * ax * ay) + fvv * (ay * ay);
+  r.xy = fuu * (ax * bx) + fuv * (ax * by + ay * bx) + fvv * (ay * by);
+  r.yy = fuu * (bx * bx) + fuv * (2 * bx * by) + fvv * (by * by);
   return r;
 }
 
@@ -443,8 +457,18 @@ static SurfaceJet evaluateCoreT(const SurfaceTopology& topo, const ControlPoints
       Dy += cby;
       continue;
     }
-    const Chain<double> cb = chainRule<double>(h, bu, bv, buu, buv, bvv);
-    const Chain<Eigen::Vector3d> ce = chainRule<Eigen::Vector3d>(h, Pv.Eu, Pv.Ev, Pv.Euu, Pv.Euv, Pv.Evv);
+    Chain<double> cb;
+    Chain<Eigen::Vector3d> ce;
+    if (k == baseCorner) {  // derivatives already w.r.t. the base coordinates
+      cb = Chain<double>{bu, bv, buu, buv, bvv};
+      ce = Chain<Eigen::Vector3d>{Pv.Eu, Pv.Ev, Pv.Euu, Pv.Euv, Pv.Evv};
+    } else if (h.d2.real() == 0.0 && h.d2.imag() == 0.0) {  // w affine in the base coordinates
+      cb = chainRuleAffine<double>(h, bu, bv, buu, buv, bvv);
+      ce = chainRuleAffine<Eigen::Vector3d>(h, Pv.Eu, Pv.Ev, Pv.Euu, Pv.Euv, Pv.Evv);
+    } else {
+      cb = chainRule<double>(h, bu, bv, buu, buv, bvv);
+      ce = chainRule<Eigen::Vector3d>(h, Pv.Eu, Pv.Ev, Pv.Euu, Pv.Euv, Pv.Evv);
+    }
     Nx += cb.x * Pv.E + b * ce.x;
     Ny += cb.y * Pv.E + b * ce.y;
     Dx += cb.x;
