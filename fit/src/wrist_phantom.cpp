@@ -33,7 +33,9 @@ struct BoneSpec {
 // WristPhantom.DISABLED_TunePlacements (tests/fit/wrist_phantom_test.cpp): a few Gauss-Newton steps on
 // the bone translations (radius and capitate fixed) towards a 1.5 mm joint space at neutral for every
 // articulation, >= 0.7 mm for every articulation in every position and >= 1 mm for every other
-// pair; its printout is pasted here.
+// pair; its printout (two runs of 10 steps) is pasted here. Then, by hand, the capitate was scaled
+// to 0.97 and the hamate moved 0.2 mm ulnarly, to lift the capitate joint spaces above 0.8 mm at
+// neutral and lunate-hamate above 0.3 mm in ext40. Measured gaps: docs/phantom.md.
 // clang-format off
 const std::vector<BoneSpec>& boneSpecs() {
   static const std::vector<BoneSpec> specs = {

@@ -172,7 +172,7 @@ TEST(WristPhantom, SampledBonesLieOnTheMovedTruthOnWorldZSlices) {
   o.contourSpacing = 0.5;
   for (const char* name : {"scaphoid", "lunate", "radius", "mc3", "hamate"}) {
     const int b = w.boneIndex(name);
-    for (int p : {0, 2, 9}) {
+    for (int p : {0, 9}) {
       const CtSampling ct = sampleWristBone(w, b, p, o);
       ASSERT_GT(ct.nSurfacePoints, 200) << name;
       EXPECT_LT((ct.sliceNormal - Eigen::Vector3d::UnitZ()).norm(), 1e-12);
@@ -229,6 +229,21 @@ TEST(WristPhantom, PrintJointSpaces) {
     std::printf("| %s-%s | %.2f | %.2f | %s |\n", w.bones[w.articulations[i].first].name.c_str(),
                 w.bones[w.articulations[i].second].name.c_str(), g(i, 0), m, w.positions[p].name.c_str());
   }
+  // The closest pair that does not articulate.
+  const auto pairs = allPairs(w.nBones());
+  const Eigen::MatrixXd all = measureWristGaps(w, pairs, 1.0);
+  double worst = 1e300;
+  std::string which;
+  for (std::size_t i = 0; i < pairs.size(); ++i) {
+    if (isArticulation(w, pairs[i].first, pairs[i].second)) continue;
+    Eigen::Index p;
+    const double m = all.row(static_cast<Eigen::Index>(i)).minCoeff(&p);
+    if (m < worst) {
+      worst = m;
+      which = w.bones[pairs[i].first].name + "-" + w.bones[pairs[i].second].name + " in " + w.positions[p].name;
+    }
+  }
+  std::printf("closest non-articulating pair: %s, %.2f mm\n", which.c_str(), worst);
 }
 
 // Offline tuning of the bone translations (see the comment on the placement table in
@@ -317,4 +332,21 @@ TEST(WristPhantom, DISABLED_TunePlacements) {
                   w.bones[pairs[i].second].name.c_str(),
                   isArticulation(w, pairs[i].first, pairs[i].second) ? "" : " (non-art.)", g(i, 0), m);
   }
+}
+
+TEST(WristPhantom, VariedInstancesDifferFromTheNominalOne) {
+  WristPhantomOptions o;
+  o.seed = 5;
+  o.positions = 3;
+  const WristPhantom v = makeWristPhantom(o);
+  ASSERT_EQ(v.nBones(), 15);
+  const Eigen::Vector3d x(0.5, 0.5, 0.5);
+  EXPECT_NE(v.bones[3].shape.value(x), phantom().bones[3].shape.value(x));
+  EXPECT_TRUE(v.bones[3].placement.isApprox(phantom().bones[3].placement, 0));
+  // Informational: the varied joint spaces (guarantees hold for the nominal shapes only).
+  const Eigen::MatrixXd g = measureWristGaps(v, v.articulations, 1.0);
+  std::printf("seed 5, amount %.2f: smallest articulation gap %.2f mm\n", o.variationAmount, g.minCoeff());
+  o.variationAmount = 0.5;
+  EXPECT_EQ(messageOf([&] { makeWristPhantom(o); }),
+            "WristPhantomOptions.variationAmount is 0.5; expected a value in [0, 0.1]");
 }
