@@ -554,6 +554,10 @@ class Rasterizer {
     const auto at = [](const auto& array, int i) { return array[static_cast<std::size_t>(i)]; };
     for (Eigen::Index f = 0; f < F.rows(); ++f) {
       std::array<int, 3> v{F(f, 0), F(f, 1), F(f, 2)};
+      if (o.cullBackFaces) {
+        const Eigen::Vector3d A = V.row(v[0]), B = V.row(v[1]), C = V.row(v[2]);
+        if ((B - A).cross(C - A).dot(view_.forward) > 0) continue;  // outward normal points away from the camera
+      }
       double twiceArea = Edge(at(P, v[0]), at(P, v[1]))(at(P, v[2]).x(), at(P, v[2]).y());
       if (!(std::abs(twiceArea) > 0)) continue;  // degenerate in the picture
       if (twiceArea < 0) {

@@ -4,6 +4,7 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include <Eigen/Geometry>
 #include <cmath>
 #include <filesystem>
 #include <functional>
@@ -273,6 +274,43 @@ TEST(Render, TrianglesSharingEdgesLeaveNoCracks) {
       }
     EXPECT_GT(checked, 10000);
   }
+}
+
+TEST(Render, BackFaceCullingKeepsThePictureOfAClosedMesh) {
+  // A UV sphere, faces turned counter-clockwise seen from outside; value = height.
+  const int nu = 48, nv = 24;
+  Eigen::MatrixX3d V(nu * (nv + 1), 3);
+  for (int j = 0; j <= nv; ++j)
+    for (int i = 0; i < nu; ++i) {
+      const double theta = M_PI * j / nv, phi = 2 * M_PI * i / nu;
+      V.row(j * nu + i) << std::sin(theta) * std::cos(phi), std::sin(theta) * std::sin(phi), std::cos(theta);
+    }
+  std::vector<Eigen::Vector3i> faces;
+  for (int j = 0; j < nv; ++j)
+    for (int i = 0; i < nu; ++i) {
+      const int a = j * nu + i, b = j * nu + (i + 1) % nu, c = (j + 1) * nu + i, d = (j + 1) * nu + (i + 1) % nu;
+      for (Eigen::Vector3i f : {Eigen::Vector3i(a, c, b), Eigen::Vector3i(b, c, d)}) {
+        const Eigen::Vector3d A = V.row(f[0]), B = V.row(f[1]), C = V.row(f[2]);
+        if ((B - A).cross(C - A).norm() < 1e-12) continue;  // at the poles
+        if ((B - A).cross(C - A).dot(A + B + C) < 0) std::swap(f[1], f[2]);
+        faces.push_back(f);
+      }
+    }
+  Eigen::MatrixX3i F(static_cast<Eigen::Index>(faces.size()), 3);
+  for (std::size_t k = 0; k < faces.size(); ++k) F.row(static_cast<Eigen::Index>(k)) = faces[k].transpose();
+  const Eigen::VectorXd values = 1.5 * (V.col(2).array() + 1);
+  RenderOptions o;
+  o.isoValues = {1, 2};
+  o.viewDirection = Eigen::Vector3d(0.3, -1, -0.4);
+  o.up = Eigen::Vector3d::UnitZ();
+  const Image all = renderDistanceMap(V, F, values, o);
+  o.cullBackFaces = true;
+  const Image culled = renderDistanceMap(V, F, values, o);
+  EXPECT_EQ(culled.rgb, all.rgb);
+  // Turned inside out, the near half is culled: the picture shows the inside of the far half.
+  Eigen::MatrixX3i inverted = F;
+  inverted.col(1).swap(inverted.col(2));
+  EXPECT_NE(renderDistanceMap(V, inverted, values, o).rgb, all.rgb);
 }
 
 TEST(Render, NaNValuesAreDrawnAsNoData) {

@@ -76,6 +76,8 @@ struct RenderOptions {
   bool lighting = true;                                        ///< Lambert shading with a light at the camera; false: flat colours
   double ambient = 0.3;                                        ///< shade of a surface seen edge-on, [0, 1]; facing the camera = 1
   bool smoothNormals = true;                                   ///< area-weighted vertex normals (Gouraud); false: face normals
+  bool cullBackFaces = false;                                  ///< skip faces turned away (faces counter-clockwise seen from
+                                                               ///< outside): same picture for closed meshes, about half the work
   int textScale = 0;                                           ///< integer magnification of the 5x9 px font; 0: from the image height
   Rgb background{255, 255, 255};
   Rgb textColour{20, 20, 20};
