@@ -114,9 +114,9 @@ TEST(BadPoseInput, Csv) {
   EXPECT_EQ(csvError(kCsvHeader + "p1,lun,1,0,0,0,0,1,0,0,0,0,1,0,5\n"),
             "poses.csv: line 2: expected 14 fields (position, bone, 12 numbers), found 15");
   EXPECT_EQ(csvError(kCsvHeader + "p1,lun,nan,0,0,0,0,1,0,0,0,0,1,0\n"),
-            "poses.csv: line 2 (bone lun, position p1): row 1 has a non-finite entry");
+            "poses.csv: line 2 (bone lun, position p1): row 1, column 1 is nan (expected a finite number)");
   EXPECT_EQ(csvError(kCsvHeader + "p1,lun,1,0,0,inf,0,1,0,0,0,0,1,0\n"),
-            "poses.csv: line 2 (bone lun, position p1): row 1 has a non-finite entry");
+            "poses.csv: line 2 (bone lun, position p1): row 1, column 4 is inf (expected a finite number)");
   EXPECT_EQ(csvError(kCsvHeader + "p1,lun,1,0,0,abc,0,1,0,0,0,0,1,0\n"), "poses.csv: line 2: field m03 is 'abc', not a number");
   EXPECT_EQ(csvError(kCsvHeader + "p1,lun,2,0,0,0,0,2,0,0,0,0,2,0\n"),
             "poses.csv: line 2 (bone lun, position p1): rotation is not orthonormal: row 1 has squared length 4 "
@@ -170,11 +170,12 @@ TEST(BadPoseInput, UnknownBonesAndPositionsInLookups) {
 }
 
 TEST(BadPoseInput, NearlyRigidMatricesPassOnlyWithinTheTolerance) {
-  // A rotation printed with 6 digits passes the default 1e-6 check only when projected or relaxed.
-  const std::string six = json("[[0.707107, -0.707107, 0, 0], [0.707107, 0.707107, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]");
+  // A rotation printed with 5 digits fails the default 1e-6 check; it passes with a relaxed
+  // tolerance and is then projected to an exact rotation.
+  const std::string six = json("[[0.70711, -0.70711, 0, 0], [0.70711, 0.70711, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]");
   EXPECT_THAT(errorOf([&] { ck::parsePosesJson(six, "six.json"); }), testing::HasSubstr("rotation is not orthonormal"));
   ck::PoseReadOptions o;
-  o.rigidTolerance = 1e-5;
+  o.rigidTolerance = 1e-4;
   o.projectToRotation = true;
   const ck::PoseSeries s = ck::parsePosesJson(six, "six.json", o);
   const Eigen::Matrix3d R = s.pose("lun", "p1").rotation;
