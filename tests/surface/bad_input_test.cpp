@@ -384,7 +384,7 @@ TEST(BadInput, Valence3And12VerticesGiveFiniteSmoothSurfaces) {
     }
     if (name == "cube") EXPECT_EQ(maxValence, 3);
     else EXPECT_EQ(maxValence, 12);
-    EXPECT_EQ(minValence, 3);
+    EXPECT_EQ(minValence, name == "bipyramid12" ? 4 : 3);
     const ManifoldSurface S = ManifoldSurface::fromGenerator(g);
     expectFiniteEverywhere(S, name);
     // The closest point of every generator vertex (incl. the valence-12 apex) is finite and near.
@@ -465,7 +465,7 @@ TEST(BadInput, SurfaceFileMatrix) {
   const ManifoldSurface S = ManifoldSurface::fromGenerator(test::poly(test::cubeMesh()));
   const std::string good = formatSurface(S);
   auto error = [](const std::string& content) { return errorOf([&] { parseSurface(content, "b.surface"); }); };
-  EXPECT_EQ(error(""), "b.surface: file ends after line 0 (truncated)");
+  EXPECT_EQ(error(""), "b.surface: file ends after line 0 (truncated); expected the header 'carpus-surface 1'");
   EXPECT_EQ(error("carpus-surface 2\n"), "b.surface: line 1: unsupported surface file version 2 (this carpus reads version 1)");
   // Truncated at every 5 % of the file: always a clean error naming the file.
   for (int percent = 5; percent < 100; percent += 5) {
