@@ -1,7 +1,8 @@
 // Software rasterizer for distance pictures (render.h): triangle setup in double, edge functions with
-// the top-left rule, a depth buffer of triangle ids at `supersample`^2 samples per pixel, then
-// deferred shading (value -> colour map, Lambert, iso-lines) and a box filter down to the image;
-// legend and title drawn at the final resolution with a built-in bitmap font.
+// the top-left rule, per band of image rows a depth buffer of triangle ids at `supersample`^2 samples
+// per pixel, then deferred shading once per triangle per pixel (value -> colour map, Lambert,
+// anti-aliased iso-lines) weighted by the triangle's share of the pixel's samples (multisample
+// anti-aliasing); legend and title drawn at the final resolution with a built-in bitmap font.
 #include "carpus/analysis/render.h"
 
 #include <Eigen/Geometry>

@@ -72,7 +72,7 @@ struct RenderOptions {
   std::string legendLabel = "distance (mm)";                   ///< above the colour bar
   bool legend = true;                                          ///< colour bar with tick labels on the right
   double margin = 0.05;                                        ///< free border around the meshes, fraction of the drawing area, [0, 0.45]
-  int supersample = 2;                                         ///< samples per pixel along x and y (anti-aliasing), [1, 4]
+  int supersample = 2;                                         ///< coverage samples per pixel along x and y (anti-aliasing), [1, 4]
   bool lighting = true;                                        ///< Lambert shading with a light at the camera; false: flat colours
   double ambient = 0.3;                                        ///< shade of a surface seen edge-on, [0, 1]; facing the camera = 1
   bool smoothNormals = true;                                   ///< area-weighted vertex normals (Gouraud); false: face normals
@@ -106,7 +106,8 @@ struct PixelRect {
 
 /// Where renderDistanceMap puts things: the meshes are fitted (with the margin) into `plot`; the
 /// colour bar runs from hi (top row) to lo (bottom row) inside `colorBar` (empty without legend);
-/// the title is centred in `titleBand` (empty without title).
+/// the title is centred in `titleBand` (empty without title). A legend wider than half the image or a
+/// title taller than a third of it (tiny images) is left out.
 struct RenderLayout {
   PixelRect plot, colorBar, titleBand;
   int textScale = 1;  ///< the font magnification used
@@ -118,10 +119,11 @@ RenderLayout renderLayout(const Eigen::MatrixX3d& V, const Eigen::MatrixX3i& F, 
                           const RenderOptions& options, const std::vector<ContextMesh>& context = {});
 
 /// Renders triangles (V: #V x 3 mm, F: #F x 3 indices) coloured by the per-vertex `values` (#V; NaN
-/// allowed = no data, drawn kNoDataColour): the value is interpolated linearly per sample (not the
-/// colour, so bands and iso-lines stay sharp), then mapped with options.map over [lo, hi] and shaded;
-/// both triangle orientations are drawn. Context meshes are drawn in their flat grey into the same
-/// depth buffer. Orthographic along options.viewDirection, all meshes fitted into the picture.
+/// allowed = no data, drawn kNoDataColour): the value is interpolated linearly to each pixel centre
+/// (not the colour, so bands and iso-lines stay sharp), then mapped with options.map over [lo, hi] and
+/// shaded; both triangle orientations are drawn (unless cullBackFaces). Edges are anti-aliased by
+/// options.supersample^2 coverage samples per pixel. Context meshes are drawn in their grey into the
+/// same depth buffer. Orthographic along options.viewDirection, all meshes fitted into the picture.
 /// Throws InvalidInput naming the offending size, index, vertex or option.
 Image renderDistanceMap(const Eigen::MatrixX3d& V, const Eigen::MatrixX3i& F, const Eigen::VectorXd& values,
                         const RenderOptions& options, const std::vector<ContextMesh>& context = {});
