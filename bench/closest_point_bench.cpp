@@ -3,7 +3,10 @@
 // (b) carpus smooth closest point, cold start (batch API: Morton order, finite radius from the
 // previous answer), (c) carpus warm start from previous foot points, (d) accuracy of (b) and (c)
 // against a double-precision exhaustive reference (dense (quad, s, t) grid + Newton) on a subset.
-// Queries: random points within +-2 mm of the surface, in random order.
+// Queries: random points within +-2 mm of the surface, in random order (the batch API sorts them
+// spatially itself); 1,000,000 or CARPUS_BENCH_QUERIES. Each run processes the whole set once (real
+// time; 1-thread runs go through a one-thread task arena); counters give the mean Newton iterations
+// of the winning region and the number of regions refined per query.
 #include <benchmark/benchmark.h>
 
 #include <cstdio>
@@ -62,21 +65,50 @@ void BM_EmbreeMeshClosestPoint(benchmark::State& state) {
   state.counters["triangles"] = s.query->tessellation().mesh.nFaces();
 }
 
+// Mean Newton iterations (second-order evaluations) of the winning region and regions refined.
+void countIterations(benchmark::State& state, const std::vector<ClosestPoint>& r) {
+  double it = 0, regions = 0;
+  for (const auto& c : r) {
+    it += c.iterations;
+    regions += c.candidates;
+  }
+  state.counters["iterations"] = it / static_cast<double>(r.size());
+  state.counters["regions"] = regions / static_cast<double>(r.size());
+}
+
 void BM_SmoothClosestPointCold(benchmark::State& state) {
   Setup& s = setup(static_cast<int>(state.range(0)));
   const int threads = static_cast<int>(state.range(1));
-  for (auto _ : state) benchmark::DoNotOptimize(s.query->closestPoints(s.X, threads));
+  std::vector<ClosestPoint> r;
+  for (auto _ : state) {
+    r = s.query->closestPoints(s.X, threads);
+    benchmark::DoNotOptimize(r.data());
+  }
   state.SetItemsProcessed(state.iterations() * s.X.rows());
   state.counters["triangles"] = s.query->tessellation().mesh.nFaces();
   state.counters["threads"] = threads;
+  countIterations(state, r);
 }
 
 void BM_SmoothClosestPointWarm(benchmark::State& state) {
   Setup& s = setup(static_cast<int>(state.range(0)));
   const int threads = static_cast<int>(state.range(1));
-  for (auto _ : state) benchmark::DoNotOptimize(s.query->closestPointsFrom(s.Xmoved, s.seeds, threads));
+  std::vector<ClosestPoint> r;
+  for (auto _ : state) {
+    r = s.query->closestPointsFrom(s.Xmoved, s.seeds, threads);
+    benchmark::DoNotOptimize(r.data());
+  }
   state.SetItemsProcessed(state.iterations() * s.X.rows());
   state.counters["threads"] = threads;
+  countIterations(state, r);
+}
+
+// Building the index (tessellation, error bounds, Embree BVH) of the 512-quad surface.
+void BM_BuildIndex(benchmark::State& state) {
+  Setup& s = setup(4);
+  SurfaceQueryOptions qo;
+  qo.resolution = static_cast<int>(state.range(0));
+  for (auto _ : state) benchmark::DoNotOptimize(SurfaceQuery(s.surface, qo).tessellationError());
 }
 
 // Accuracy against the exhaustive double reference on 2,000 queries.
@@ -120,8 +152,9 @@ void BM_AccuracyAgainstExhaustive(benchmark::State& state) {
 
 }  // namespace
 
-BENCHMARK(BM_EmbreeMeshClosestPoint)->Arg(2)->Arg(4)->Arg(8)->Unit(benchmark::kMillisecond)->Iterations(1);
+BENCHMARK(BM_EmbreeMeshClosestPoint)->Arg(2)->Arg(4)->Arg(8)->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
 BENCHMARK(BM_SmoothClosestPointCold)->Args({2, 1})->Args({4, 1})->Args({8, 1})->Args({4, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
 BENCHMARK(BM_SmoothClosestPointWarm)->Args({4, 1})->Args({4, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
+BENCHMARK(BM_BuildIndex)->Arg(3)->Arg(4)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_AccuracyAgainstExhaustive)->Arg(4)->Unit(benchmark::kMillisecond)->Iterations(1);
 BENCHMARK_MAIN();

@@ -190,6 +190,40 @@ TEST(ClosestPoint, ThreadCountIndependenceAndWarmStart) {
   EXPECT_GT(same, 4950);
 }
 
+TEST(ClosestPoint, FootIsStationaryPositionIsOnTheSurfaceAndBatchEqualsSingle) {
+  // Independent of any reference: the residual is normal to the surface at the foot, the reported
+  // position is S(foot), a second refinement from the foot does not move it, and the batch (Morton
+  // order, radius from the previous answer) gives the single-query answers.
+  for (const PolygonMesh& m : {genus2Mesh(), tubeMesh()}) {
+    const ManifoldSurface S = makeSurface(m);
+    const SurfaceQuery Q(S);
+    std::mt19937 rng(3);
+    std::uniform_real_distribution<double> u(-2, 2);
+    const int n = 2000;
+    const auto sites = randomPoints(S.nQuads(), n, 4);
+    Eigen::MatrixX3d X(n, 3);
+    for (int i = 0; i < n; ++i) X.row(i) = (S.position(sites[i]) + u(rng) * S.normal(sites[i])).transpose();
+    const auto batch = Q.closestPoints(X, 1);
+    for (int i = 0; i < n; ++i) {
+      const Eigen::Vector3d x = X.row(i).transpose();
+      const ClosestPoint& c = batch[i];
+      const ClosestPoint single = Q.closestPoint(x);
+      ASSERT_NEAR(c.distance, single.distance, 1e-12) << "point " << i;
+      EXPECT_LT((c.position - S.position(c.foot)).norm(), 1e-10) << "point " << i;
+      EXPECT_LT((S.normal(c.foot) - c.normal).norm(), 1e-7) << "point " << i;
+      if (!c.onBoundary && c.distance > 1e-6) {
+        const SurfaceJet J = S.evaluateInChart(c.foot, ManifoldSurface::nearestCorner(c.foot), 1);
+        const Eigen::Vector3d r = (x - c.position) / c.distance;
+        EXPECT_LT(std::abs(J.du.normalized().dot(r)), 1e-9) << "point " << i;
+        EXPECT_LT(std::abs(J.dv.normalized().dot(r)), 1e-9) << "point " << i;
+      }
+      const ClosestPoint again = Q.closestPointFrom(x, c.foot);
+      EXPECT_LT((again.position - c.position).norm(), 1e-8) << "point " << i;
+      EXPECT_NEAR(again.distance, c.distance, 1e-12) << "point " << i;
+    }
+  }
+}
+
 TEST(ClosestPoint, RejectsNonFinitePointsNamingTheIndex) {
   const SurfaceQuery Q(makeSurface(cubeMesh()));
   Eigen::MatrixX3d X = Eigen::MatrixX3d::Zero(10, 3);
