@@ -537,7 +537,7 @@ SurfaceQuery::SurfaceQuery(const ManifoldSurface& surface, const SurfaceQueryOpt
   // Tessellation error, sampled at 7 points inside every triangle: the parametric |S(s, t) - T(s, t)|
   // (its max times the safety factor is tessellationError()), and the two one-sided bounds the
   // candidate culling uses, each an upper bound at the sample: dist(S(s, t), triangle f) and
-  // dist(T(s, t), S) <= |T(s, t) - S(p')| with p' one Gauss-Newton step from (s, t) towards T(s, t).
+  // dist(T(s, t), S) <= |T(s, t) - S(s, t)|.
   std::vector<double> errs(nT, 0.0), errST(nT, 0.0), errTS(nT, 0.0);
   tbb::parallel_for(0, nT, [&](int f) {
     const auto& c = I.triangleCoords[f];
@@ -551,21 +551,11 @@ SurfaceQuery::SurfaceQuery(const ManifoldSurface& surface, const SurfaceQueryOpt
     for (const auto& b : B) {
       const SurfacePoint p{quad, b[0] * c[0] + b[1] * c[2] + b[2] * c[4], b[0] * c[1] + b[1] * c[3] + b[2] * c[5]};
       const Eigen::Vector3d y = b[0] * va + b[1] * vb + b[2] * vc;  // T(s, t), centred
-      const SurfaceJet J = surface.evaluate(p, 1);
-      const Eigen::Vector3d Sp = J.position - I.centre;
+      const Eigen::Vector3d Sp = surface.position(p) - I.centre;
       const double param = (Sp - y).norm();
       e = std::max(e, param);
       eST = std::max(eST, (closestPointOnTriangle(Sp, va, vb, vc) - Sp).norm());
-      double ts = param;
-      Eigen::Matrix<double, 3, 2> A;
-      A.col(0) = J.du;
-      A.col(1) = J.dv;
-      const Eigen::Vector2d d = (A.transpose() * A).ldlt().solve(A.transpose() * (y - Sp));
-      if (d.allFinite()) {
-        const SurfacePoint p2{quad, std::clamp(p.s + d[0], 0.0, 1.0), std::clamp(p.t + d[1], 0.0, 1.0)};
-        ts = std::min(ts, (surface.position(p2) - I.centre - y).norm());
-      }
-      eTS = std::max(eTS, ts);
+      eTS = std::max(eTS, param);
     }
     errs[f] = e;
     errST[f] = eST;
