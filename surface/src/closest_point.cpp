@@ -13,6 +13,7 @@
 #include <limits>
 #include <mutex>
 #include <numeric>
+#include <utility>
 
 #include "embree_device.h"
 
@@ -666,16 +667,19 @@ std::vector<int> mortonOrder(const Eigen::Ref<const Eigen::MatrixX3d>& X) {
     v = (v | v << 2) & 0x1249249249249249ULL;
     return v;
   };
-  std::vector<std::uint64_t> code(n);
+  // (code, index) pairs sorted directly: the same order as comparing codes then indices, without the
+  // indirection.
+  std::vector<std::pair<std::uint64_t, int>> code(n);
   for (Eigen::Index i = 0; i < n; ++i) {
     std::uint64_t c = 0;
     for (int d = 0; d < 3; ++d) {
       const double u = (X(i, d) - lo[d]) / ext[d];
       c |= spread(static_cast<std::uint64_t>(std::clamp(u, 0.0, 1.0) * 2097151.0)) << d;
     }
-    code[i] = c;
+    code[i] = {c, static_cast<int>(i)};
   }
-  std::sort(order.begin(), order.end(), [&](int a, int b) { return code[a] < code[b] || (code[a] == code[b] && a < b); });
+  std::sort(code.begin(), code.end());
+  for (Eigen::Index i = 0; i < n; ++i) order[i] = code[i].second;
   return order;
 }
 
