@@ -58,6 +58,19 @@ nlohmann::json continuityJson(int k) {
   return k;
 }
 
+void checkOutputFolder(const std::string& path) {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  fs::path p = fs::absolute(fs::path(path), ec);
+  if (fs::exists(p, ec)) {
+    if (!fs::is_directory(p, ec)) throw InvalidInput(path + ": cannot write there: not a folder");
+    return;
+  }
+  while (!p.empty() && !fs::exists(p, ec) && p != p.parent_path()) p = p.parent_path();
+  if (!fs::is_directory(p, ec))
+    throw InvalidInput(path + ": cannot create the folder: " + p.string() + " is not a folder");
+}
+
 void checkOutputPath(const std::string& path) {
   namespace fs = std::filesystem;
   if (path.empty()) CARPUS_THROW_INPUT("output path is empty");

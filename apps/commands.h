@@ -64,6 +64,9 @@ nlohmann::json continuityJson(int k);
 /// Checks, before any work is done, that `path` can be created: its folder exists, is a folder
 /// and is writable. Throws carpus::InvalidInput "<path>: cannot write: ..." otherwise.
 void checkOutputPath(const std::string& path);
+/// Checks, before any work is done, that folder `path` exists or can be created: the nearest
+/// existing ancestor is a folder. Throws carpus::InvalidInput "<path>: cannot write ..." otherwise.
+void checkOutputFolder(const std::string& path);
 
 /// Finds a bundled data file (relative path, e.g. "generators/genus2.obj") in $CARPUS_DATA_DIR,
 /// then the source tree's data/ folder, then the installed share/carpus folder. Throws InvalidInput

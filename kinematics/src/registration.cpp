@@ -759,9 +759,12 @@ RegistrationResult registerSurface(const RegistrationReference& reference, const
   if (refinedCount > 1) reps = cluster();  // refined scores replace the start scores
   // The best refined solution (refined scores are never above their start scores in practice, but
   // pick among refined ones explicitly).
+  // Over all starts: after re-clustering, a refined start may share a cluster with an unrefined one
+  // whose (coarse) score is lower, so it need not be a representative.
   int bestIdx = -1;
-  for (int r : reps)
+  for (int r = 0; r < static_cast<int>(starts.size()); ++r)
     if (starts[r].refined && (bestIdx < 0 || starts[r].score < starts[bestIdx].score)) bestIdx = r;
+  CARPUS_ASSERT(bestIdx >= 0, "registration: no start was refined");
   RegistrationResult res = starts[bestIdx].result;
   res.startsTried = static_cast<int>(starts.size());
   res.refinedStarts = refinedCount;

@@ -352,19 +352,45 @@ TEST_F(CliTest, HelpForEveryCommand) {
     EXPECT_NE(r.out.find(name), std::string::npos) << name;
 }
 
-TEST_F(CliTest, DemoWritesItsOutputs) {
-  const CliRun r = carpus("demo -o demo-out");
+TEST_F(CliTest, DemoRunsTheWristPipelineAndRecoversThePhantomMotion) {
+  const CliRun r = carpus("demo -o demo-out --positions 3 -q");
   ASSERT_EQ(r.code, 0) << r.err;
-  EXPECT_NE(r.out.find("carpus demo"), std::string::npos);
-  for (const char* name : {"surface.surface", "tessellation.ply", "tessellation.vtk", "summary.json"})
+  EXPECT_NE(r.out.find("carpus demo: phantom wrist"), std::string::npos) << r.out;
+  for (const char* name : {"summary.json", "report.html", "results.json", "results.csv", "scene.json", "poses.json",
+                           "bones/lun.surface", "scans/flex20/cap.xyz", "maps/flex20_lun_cap.vtk",
+                           "pictures/flex20_lun_cap.png", "Motion_flex40.dat"})
     EXPECT_TRUE(fs::is_regular_file(dir_ / "demo-out" / name)) << name;
   const json summary = json::parse(readText(dir_ / "demo-out" / "summary.json"));
-  EXPECT_EQ(summary["genus"], 2);
-  EXPECT_LE(summary["partition_of_unity_max_error"].get<double>(), 1e-13);
-  for (const auto& jump : summary["continuity_jumps"]) EXPECT_LT(jump.get<double>(), 1e-8);
-  // The demo's surface file is a valid input of the other commands.
-  const json info = carpusJson("inspect demo-out/surface.surface --samples 1000");
-  EXPECT_EQ(info["quads"], summary["quads"]);
+  // Every articulating pair in every position, with the contact thresholds.
+  ASSERT_EQ(summary["results"].size(), 3u * summary["pairs"].size());
+  ASSERT_GE(summary["pairs"].size(), 20u);
+  for (const auto& res : summary["results"]) {
+    ASSERT_EQ(res["contacts"].size(), 2u);
+    EXPECT_EQ(res["contacts"][0]["threshold_mm"], 1.0);
+    ASSERT_TRUE(res["min_distance_mm"].is_number()) << res["pair"];
+    // The phantom's joint spaces are >= 0.3 mm (1-2.4 mm at neutral); the fitted bones differ by their fit error.
+    EXPECT_GT(res["min_distance_mm"].get<double>(), -0.15) << res["position"] << res["pair"];
+    EXPECT_LT(res["min_distance_mm"].get<double>(), 5.0) << res["position"] << res["pair"];
+  }
+  // Recovered poses against the phantom's truth. Translation (at the bone centroid) within 0.2 mm
+  // for every bone; rotation within 1 degree except the first metacarpal, whose base is nearly
+  // rotationally symmetric about its shaft (its roll is weakly determined: open in issue #6).
+  EXPECT_LT(summary["pose_errors"]["max_translation_mm"].get<double>(), 0.2);
+  for (const auto& e : summary["pose_errors"]["per_bone"]) {
+    const double limit = e["bone"] == "mc1" ? 10.0 : 1.0;
+    EXPECT_LT(e["rotation_deg"].get<double>(), limit) << e["bone"] << " " << e["position"];
+  }
+  // The capitate follows the hand: its ISB flexion angle equals the phantom's hand flexion.
+  for (const auto& k : summary["kinematics"])
+    EXPECT_NEAR(k["capitate_angles_deg"]["flexion"].get<double>(), k["phantom_flexion_deg"].get<double>(), 1.0)
+        << k["position"];
+  // The written scene repeats the analysis with `carpus analyze`.
+  const CliRun again = carpus("analyze demo-out/scene.json -o again --no-pictures -q");
+  ASSERT_EQ(again.code, 0) << again.err;
+  const json s2 = json::parse(readText(dir_ / "again" / "summary.json"));
+  ASSERT_EQ(s2["results"].size(), summary["results"].size());
+  for (std::size_t i = 0; i < s2["results"].size(); ++i)
+    EXPECT_NEAR(s2["results"][i]["min_distance_mm"].get<double>(), summary["results"][i]["min_distance_mm"].get<double>(), 1e-6);
 }
 
 }  // namespace
