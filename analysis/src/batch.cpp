@@ -99,6 +99,8 @@ SceneAnalysis analyzeScene(const Scene& scene, const AnalysisOptions& options) {
     }
   });
   out.seconds = since(t0);
+  for (const PairResult& r : out.results)
+    if (r.map) out.nearSamples += (r.map->nearest.array() >= 0).count();
   for (const auto& [a, b] : out.pairs) out.samples += static_cast<long long>(np) * scene.bones[a].samples().rows();
   return out;
 }

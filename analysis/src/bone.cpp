@@ -13,7 +13,9 @@ struct Bone::Impl {
   std::string name;
   std::optional<ManifoldSurface> surface;
   std::optional<SurfaceQuery> query;       // smooth bones: exact answers
-  std::optional<TriangleMeshQuery> mesh;   // the sample triangles: culling (smooth) or exact (mesh)
+  std::optional<TriangleMeshQuery> mesh;   // the sample triangles: exact answers of mesh bones
+  std::optional<TriangleMeshQuery> cull;   // smooth bones: a coarse tessellation for culling
+  double cullError = 0;                    // its padded distance bound to the smooth surface
   Eigen::MatrixX3d samples, normals;
   Eigen::MatrixX3i triangles;
   std::vector<SurfacePoint> sites;
@@ -49,6 +51,23 @@ BoneFoot fromMeshPoint(const MeshPoint& p) {
   return b;
 }
 
+// Twice the largest gap between a triangle's centroid and the surface point at its parameter
+// centroid (the largest gap of a small flat triangle is near its centroid).
+double tessellationGap(const ManifoldSurface& surface, const Tessellation& tess) {
+  double err = 0;
+  for (int f = 0; f < tess.mesh.nFaces(); ++f) {
+    const auto& face = tess.mesh.faces[static_cast<std::size_t>(f)];
+    const SurfacePoint& a = tess.sites[face[0]];
+    const SurfacePoint& b = tess.sites[face[1]];
+    const SurfacePoint& c = tess.sites[face[2]];
+    const SurfacePoint m{tess.triangleQuad[f], (a.s + b.s + c.s) / 3, (a.t + b.t + c.t) / 3};
+    const Eigen::Vector3d flat = (tess.mesh.vertices.row(face[0]) + tess.mesh.vertices.row(face[1]) +
+                                  tess.mesh.vertices.row(face[2])).transpose() / 3;
+    err = std::max(err, (surface.position(m) - flat).norm());
+  }
+  return 2 * err;
+}
+
 }  // namespace
 
 Bone Bone::fromSurface(const std::string& name, const ManifoldSurface& surface, const BoneOptions& options) {
@@ -68,21 +87,14 @@ Bone Bone::fromSurface(const std::string& name, const ManifoldSurface& surface, 
   impl->triangles = toTriangles(tess.mesh);
   impl->sites = tess.sites;
   impl->mesh.emplace(tess.mesh, "bone '" + name + "'");
-  // Tessellation error of the sample triangles: the gap between each triangle's centroid and the
-  // surface point at its parameter centroid (the largest gap of a small flat triangle is near its
-  // centroid), doubled for safety, and never below the index's sampled bound scaled to this grid.
-  double err = 0;
-  for (Eigen::Index f = 0; f < impl->triangles.rows(); ++f) {
-    const SurfacePoint& a = tess.sites[impl->triangles(f, 0)];
-    const SurfacePoint& b = tess.sites[impl->triangles(f, 1)];
-    const SurfacePoint& c = tess.sites[impl->triangles(f, 2)];
-    const SurfacePoint m{tess.triangleQuad[f], (a.s + b.s + c.s) / 3, (a.t + b.t + c.t) / 3};
-    const Eigen::Vector3d flat = (impl->samples.row(impl->triangles(f, 0)) + impl->samples.row(impl->triangles(f, 1)) +
-                                  impl->samples.row(impl->triangles(f, 2))).transpose() / 3;
-    err = std::max(err, (surface.position(m) - flat).norm());
-  }
+  // Tessellation errors (sample triangles, coarse culling triangles): see tessellationGap(); the
+  // culling mesh has 2 cells per quad side, so a ball of the cut-off radius meets few triangles.
   const double ratio = static_cast<double>(options.indexResolution) / options.resolution;
-  impl->tessError = std::max(2 * err, impl->query->tessellationError() * ratio * ratio);
+  impl->tessError = std::max(tessellationGap(surface, tess), impl->query->tessellationError() * ratio * ratio);
+  const Tessellation coarse = tessellate(surface, std::min(2, options.resolution));
+  impl->cull.emplace(coarse.mesh, "bone '" + name + "'");
+  const double coarseRatio = static_cast<double>(options.indexResolution) / std::min(2, options.resolution);
+  impl->cullError = std::max(tessellationGap(surface, coarse), impl->query->tessellationError() * coarseRatio * coarseRatio);
   impl->bounds = Eigen::AlignedBox3d(impl->samples.colwise().minCoeff().transpose(),
                                      impl->samples.colwise().maxCoeff().transpose());
   impl->bounds.min().array() -= impl->tessError;
@@ -123,7 +135,7 @@ std::optional<BoneFoot> Bone::closestPoint(const Eigen::Vector3d& x, double maxD
   if (std::isfinite(maxDistance)) {
     // Cheap rejections first: the padded box, then the sample triangles within the padded radius.
     if (m.bounds.exteriorDistance(x) > maxDistance) return std::nullopt;
-    if (!m.mesh->closestPoint(x, maxDistance + m.tessError)) return std::nullopt;
+    if (!m.cull->anyWithin(x, maxDistance + m.cullError)) return std::nullopt;
   }
   const ClosestPoint c = m.query->closestPoint(x);
   if (c.distance > maxDistance) return std::nullopt;

@@ -212,11 +212,14 @@ ClosestPair closestPair(const PosedBone& A, const PosedBone& B, const DistanceMa
   double dist = (pA - pB).norm(), best2 = dist;
   Eigen::Vector3d bestA = pA, bestB = pB;
   const double scale = std::max(1.0, A.bone->bounds().diagonal().norm());
+  // The first projections are global; later ones refine locally from the previous feet (the
+  // iterates move continuously, so the local answer is the global one of this pair of basins).
+  std::optional<BoneFoot> fa, fb;
   for (int it = 1; it <= 500; ++it) {
     out.iterations = it;
-    const auto fa = A.bone->closestPoint(toA.apply(pB));
+    fa = it == 1 ? A.bone->closestPoint(toA.apply(pB)) : A.bone->closestPointFrom(toA.apply(pB), *fa);
     const Eigen::Vector3d nA = A.pose.apply(fa->position);
-    const auto fb = B.bone->closestPoint(toB.apply(nA));
+    fb = it == 1 ? B.bone->closestPoint(toB.apply(nA)) : B.bone->closestPointFrom(toB.apply(nA), *fb);
     const Eigen::Vector3d nB = B.pose.apply(fb->position);
     const double nd = (nA - nB).norm();
     if (fb->signedDistance < 0) break;  // the projection walked into B: keep the sample answer

@@ -100,7 +100,8 @@ std::string resultsJson(const Scene& scene, const SceneAnalysis& a) {
   j["contact_paths"] = paths;
   j["timing"] = {{"pair_search_seconds", a.pairSearchSeconds},
                  {"analysis_seconds", a.seconds},
-                 {"samples", a.samples}};
+                 {"samples", a.samples},
+                 {"samples_within_cutoff", a.nearSamples}};
   return j.dump(2) + "\n";
 }
 

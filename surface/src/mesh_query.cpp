@@ -61,6 +61,28 @@ bool queryCallback(RTCPointQueryFunctionArguments* args) {
   return false;
 }
 
+struct AnyState {
+  Eigen::Vector3d x;
+  double radius = 0;
+  bool found = false;
+  const double* vertices = nullptr;
+  const int* triangles = nullptr;
+};
+
+bool anyCallback(RTCPointQueryFunctionArguments* args) {
+  auto* q = static_cast<AnyState*>(args->userPtr);
+  if (q->found) return false;
+  const int* t = q->triangles + 3 * static_cast<std::size_t>(args->primID);
+  const Eigen::Map<const Eigen::Vector3d> a(q->vertices + 3 * t[0]), b(q->vertices + 3 * t[1]),
+      c(q->vertices + 3 * t[2]);
+  if ((closestPointOnTriangle(q->x, a, b, c) - q->x).norm() <= q->radius) {
+    q->found = true;
+    args->query->radius = 0;  // prune the rest of the traversal
+    return true;
+  }
+  return false;
+}
+
 }  // namespace
 
 struct TriangleMeshQuery::Impl {
@@ -222,6 +244,26 @@ std::optional<MeshPoint> TriangleMeshQuery::closestPoint(const Eigen::Vector3d& 
   out.normal = n;
   out.signedDistance = (x - out.position).dot(n) < 0 ? -out.distance : out.distance;
   return out;
+}
+
+bool TriangleMeshQuery::anyWithin(const Eigen::Vector3d& x, double maxDistance) const {
+  if (!x.allFinite()) CARPUS_THROW_INPUT("closest point on a mesh: the query point (", x.transpose(), ") is not finite");
+  const Impl& m = *impl_;
+  AnyState q;
+  q.x = x - m.centre;
+  q.radius = maxDistance;
+  q.vertices = m.centred.data();
+  q.triangles = m.tri.data();
+  RTCPointQuery query;
+  query.x = static_cast<float>(q.x[0]);
+  query.y = static_cast<float>(q.x[1]);
+  query.z = static_cast<float>(q.x[2]);
+  query.time = 0;
+  query.radius = roundUp(maxDistance + 4e-7 * (q.x.cwiseAbs().maxCoeff() + 1.0));
+  RTCPointQueryContext context;
+  rtcInitPointQueryContext(&context);
+  rtcPointQuery(m.scene.scene(), &query, &context, anyCallback, &q);
+  return q.found;
 }
 
 std::optional<MeshRayHit> TriangleMeshQuery::intersect(const Eigen::Vector3d& origin, const Eigen::Vector3d& direction,

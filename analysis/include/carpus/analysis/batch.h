@@ -40,6 +40,7 @@ struct SceneAnalysis {
   double pairSearchSeconds = 0;  ///< finding pairs (auto)
   double seconds = 0;            ///< distance maps and contacts
   long long samples = 0;         ///< sample points queried
+  long long nearSamples = 0;     ///< of those, within the cut-off (refined on the exact surface)
   const PairResult& at(int position, int pair) const { return results[position * pairs.size() + pair]; }
 };
 

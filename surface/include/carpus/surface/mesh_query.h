@@ -59,6 +59,9 @@ class TriangleMeshQuery {
   /// std::nullopt otherwise. Throws InvalidInput for non-finite x.
   std::optional<MeshPoint> closestPoint(const Eigen::Vector3d& x,
                                         double maxDistance = std::numeric_limits<double>::infinity()) const;
+  /// True when some triangle lies within maxDistance of x (stops at the first one found: much
+  /// cheaper than closestPoint for culling). Throws InvalidInput for non-finite x.
+  bool anyWithin(const Eigen::Vector3d& x, double maxDistance) const;
   /// First hit of origin + t * unit(direction), t in [tMin, tMax]; std::nullopt when none.
   std::optional<MeshRayHit> intersect(const Eigen::Vector3d& origin, const Eigen::Vector3d& direction,
                                       double tMin = 0, double tMax = 1e30) const;
