@@ -67,6 +67,7 @@ SceneAnalysis analyzeScene(const Scene& scene, const AnalysisOptions& options) {
   const int np = static_cast<int>(scene.positions.size()), nk = static_cast<int>(out.pairs.size());
   const int total = np * nk;
   out.results.resize(static_cast<std::size_t>(total));
+  std::vector<long long> near(static_cast<std::size_t>(total), 0);
   std::atomic<int> done{0};
   std::mutex progressMutex;
   parallelTasks(total, options.threads, [&](int task) {
@@ -84,6 +85,7 @@ SceneAnalysis analyzeScene(const Scene& scene, const AnalysisOptions& options) {
     r.b = b;
     r.minimum = closestPair(A, B, *map);
     r.penetrating = map->penetrating;
+    near[task] = (map->nearest.array() >= 0).count();
     const Eigen::MatrixX3i& F = scene.bones[a].triangles();
     const RigidTransform toA = A.pose.inverse();
     for (double t : scene.thresholds) {
@@ -99,8 +101,7 @@ SceneAnalysis analyzeScene(const Scene& scene, const AnalysisOptions& options) {
     }
   });
   out.seconds = since(t0);
-  for (const PairResult& r : out.results)
-    if (r.map) out.nearSamples += (r.map->nearest.array() >= 0).count();
+  for (long long n : near) out.nearSamples += n;
   for (const auto& [a, b] : out.pairs) out.samples += static_cast<long long>(np) * scene.bones[a].samples().rows();
   return out;
 }
