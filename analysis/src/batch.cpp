@@ -86,13 +86,13 @@ SceneAnalysis analyzeScene(const Scene& scene, const AnalysisOptions& options) {
     r.minimum = closestPair(A, B, *map);
     r.penetrating = map->penetrating;
     near[task] = (map->nearest.array() >= 0).count();
-    const Eigen::MatrixX3i& F = scene.bones[a].triangles();
     const RigidTransform toA = A.pose.inverse();
+    const ContactField field(A, B, *map);
     for (double t : scene.thresholds) {
-      r.contacts.push_back(contactRegion(map->points, F, map->distance, t, scene.maxDistance));
+      r.contacts.push_back(field.region(t));
       r.centroidsInA.push_back(r.contacts.back().area > 0 ? toA.apply(r.contacts.back().centroid) : Eigen::Vector3d::Zero());
     }
-    if (scene.targetArea) r.targetThreshold = thresholdForArea(map->points, F, map->distance, *scene.targetArea, scene.maxDistance);
+    if (scene.targetArea) r.targetThreshold = field.thresholdForArea(*scene.targetArea);
     if (options.keepMaps) r.map = std::move(map);
     const int d = ++done;
     if (options.progress) {

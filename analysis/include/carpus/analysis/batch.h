@@ -26,7 +26,7 @@ struct PairResult {
   int position = 0;
   int a = 0, b = 0;                    ///< bone indices; measured on a
   ClosestPair minimum;                 ///< min distance and where (world frame of the position)
-  std::vector<ContactRegion> contacts; ///< one per scene threshold, in order (world frame)
+  std::vector<ContactRegion> contacts; ///< one per scene threshold, in order (world frame; ContactField)
   std::vector<Eigen::Vector3d> centroidsInA;  ///< contact centroids in a's reference frame (its path across positions)
   std::optional<double> targetThreshold;      ///< threshold giving the scene's target area
   int penetrating = 0;                 ///< samples of a inside b
