@@ -28,8 +28,16 @@ message(STATUS "carpus: Python bindings for ${Python3_EXECUTABLE} (${Python3_VER
 set(sources src/module.cpp src/surface.cpp)
 set(links carpus::surface)
 if(TARGET carpus::kinematics)
-  list(APPEND sources src/kinematics.cpp)
+  list(APPEND sources src/kinematics.cpp src/registration.cpp)
   list(APPEND links carpus::kinematics)
+endif()
+if(TARGET carpus::fit)
+  list(APPEND sources src/fit.cpp)
+  list(APPEND links carpus::fit)
+endif()
+if(TARGET carpus::analysis)
+  list(APPEND sources src/analysis.cpp)
+  list(APPEND links carpus::analysis)
 endif()
 # NO_EXTRAS: no LTO / strip (quicker builds on shared machines); symbols stay hidden.
 pybind11_add_module(carpus_python MODULE NO_EXTRAS ${sources})
@@ -37,7 +45,9 @@ set_target_properties(carpus_python PROPERTIES OUTPUT_NAME carpus
   LIBRARY_OUTPUT_DIRECTORY "${CMAKE_CURRENT_BINARY_DIR}/module")
 target_link_libraries(carpus_python PRIVATE ${links})
 target_compile_definitions(carpus_python PRIVATE CARPUS_VERSION="${PROJECT_VERSION}"
-  $<$<TARGET_EXISTS:carpus::kinematics>:CARPUS_PYTHON_KINEMATICS=1>)
+  $<$<TARGET_EXISTS:carpus::kinematics>:CARPUS_PYTHON_KINEMATICS=1>
+  $<$<TARGET_EXISTS:carpus::fit>:CARPUS_PYTHON_FIT=1>
+  $<$<TARGET_EXISTS:carpus::analysis>:CARPUS_PYTHON_ANALYSIS=1>)
 target_compile_options(carpus_python PRIVATE -Wall -Wextra -Wpedantic)
 
 # Install next to the other site packages of the prefix: lib/pythonX.Y/dist-packages on Debian
@@ -80,6 +90,11 @@ if(CARPUS_SANITIZE AND CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
   execute_process(COMMAND ${CMAKE_CXX_COMPILER} -print-file-name=libubsan.so OUTPUT_VARIABLE _ubsan OUTPUT_STRIP_TRAILING_WHITESPACE)
   set(_sanitizer_preload "${_asan}:${_ubsan}")
 endif()
+# The carpus CLI, for the tests that compare with `carpus analyze` (skipped when it is not built).
+set(_cli_arg "")
+if(TARGET carpus)
+  set(_cli_arg "-DCLI=$<TARGET_FILE:carpus>")
+endif()
 add_test(NAME Python.pytest
   COMMAND ${CMAKE_COMMAND}
     -DPYTHON=${Python3_EXECUTABLE}
@@ -88,5 +103,6 @@ add_test(NAME Python.pytest
     -DREFERENCE=$<TARGET_FILE:carpus_python_reference>
     -DSOURCE_DIR=${PROJECT_SOURCE_DIR}
     -DPRELOAD=${_sanitizer_preload}
+    ${_cli_arg}
     -P ${CMAKE_CURRENT_SOURCE_DIR}/tests/run_pytest.cmake)
 set_tests_properties(Python.pytest PROPERTIES TIMEOUT 600)

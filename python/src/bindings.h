@@ -57,7 +57,14 @@ inline std::string pathString(const std::filesystem::path& p) { return p.string(
 /// A mesh from a carpus.Mesh, or from vertices + faces (+ optional normals).
 PolygonMesh meshArg(const py::handle& meshOrVertices, const py::handle& faces, const char* name);
 
+/// Surface continuity k: an int >= 1, math.inf or 'inf' (kSmoothInfinity).
+int continuityArgument(const py::handle& k);
+
 void bindSurface(py::module_& m);
 void bindKinematics(py::module_& m);
+/// carpus.kinematics.register_surface and its result type (kinematics submodule).
+void bindRegistration(py::module_& m);
+void bindFit(py::module_& m);
+void bindAnalysis(py::module_& m);
 
 }  // namespace carpus::python

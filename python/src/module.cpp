@@ -1,5 +1,5 @@
 // The carpus Python module: exceptions, argument helpers and the layer bindings (surface.cpp,
-// kinematics.cpp). Built by python/CMakeLists.txt; see docs/python.md.
+// kinematics.cpp, registration.cpp, fit.cpp, analysis.cpp). Built by python/CMakeLists.txt; see docs/python.md.
 #include <sstream>
 
 #include "bindings.h"
@@ -173,7 +173,8 @@ PYBIND11_MODULE(carpus, m) {
   using namespace carpus::python;
   m.doc() =
       "carpus: smooth C^k manifold surfaces of wrist bones, closest points, mesh/point-cloud I/O and\n"
-      "wrist kinematics (submodule carpus.kinematics).\n\n"
+      "wrist kinematics (submodule carpus.kinematics), surface fitting and phantoms (carpus.fit) and\n"
+      "joint-space analysis (carpus.analysis).\n\n"
       "Units: lengths in mm, angles in radians unless a name says degrees. Arrays are numpy float64\n"
       "(points (n, 3)) and int32 (indices). Bad input raises carpus.InvalidInput (a ValueError) with\n"
       "the C++ library's message. See docs/python.md.";
@@ -205,5 +206,24 @@ PYBIND11_MODULE(carpus, m) {
   bindKinematics(kin);
   // `import carpus.kinematics` / `from carpus.kinematics import ...` for the extension submodule.
   py::module_::import("sys").attr("modules")["carpus.kinematics"] = kin;
+  bindRegistration(kin);
+#endif
+#ifdef CARPUS_PYTHON_FIT
+  py::module_ fit = m.def_submodule(
+      "fit",
+      "Fitting a manifold surface to a bone point cloud (fit_surface: alignment, then levels 1-3 of the\n"
+      "hierarchical fit) and phantom bones with known ground truth (make_shape, sample_ct,\n"
+      "phantom_generator). Lengths in mm. See docs/fit.md and docs/phantom.md.");
+  bindFit(fit);
+  py::module_::import("sys").attr("modules")["carpus.fit"] = fit;
+#endif
+#ifdef CARPUS_PYTHON_ANALYSIS
+  py::module_ analysis = m.def_submodule(
+      "analysis",
+      "Joint-space analysis: bones (smooth surfaces or meshes), distance maps between posed bones,\n"
+      "contact regions, closest pairs, scene files and the batch analysis with its report (the numbers\n"
+      "of `carpus analyze`). Poses x_world = R x_bone + t (mm): RigidTransform or (4, 4) matrices.");
+  bindAnalysis(analysis);
+  py::module_::import("sys").attr("modules")["carpus.analysis"] = analysis;
 #endif
 }

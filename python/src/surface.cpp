@@ -255,6 +255,8 @@ Tessellation tessellateReleased(const ManifoldSurface& S, int resolution) {
 
 }  // namespace
 
+int continuityArgument(const py::handle& k) { return continuityArg(k); }
+
 void bindSurface(py::module_& m) {
   py::enum_<Status>(m, "Status", py::arithmetic(),
                     "Outcome of an iterative numerical routine. Batch results store it as int8 codes: "

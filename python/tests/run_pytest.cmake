@@ -1,5 +1,5 @@
 # Runs the carpus pytest suite for CTest (python/CMakeLists.txt, test Python.pytest):
-#   cmake -DPYTHON=... -DMODULE_DIR=... -DTESTS_DIR=... -DREFERENCE=... -DSOURCE_DIR=... [-DPRELOAD=...]
+#   cmake -DPYTHON=... -DMODULE_DIR=... -DTESTS_DIR=... -DREFERENCE=... -DSOURCE_DIR=... [-DPRELOAD=...] [-DCLI=...]
 #         -P run_pytest.cmake
 # The built module's folder goes first on PYTHONPATH; nothing is written into the source tree.
 # pytest exit codes: 0 passed; 5 = no tests collected, which means the test folder or the command is
@@ -20,6 +20,10 @@ set(env
   "CARPUS_PYTHON_REFERENCE=${REFERENCE}"
   "CARPUS_SOURCE_DIR=${SOURCE_DIR}"
   "CARPUS_PYTHON_MODULE_DIR=${MODULE_DIR}")
+# The carpus CLI (for the tests comparing with `carpus analyze`); empty when apps are not built.
+if(CLI)
+  list(APPEND env "CARPUS_CLI=${CLI}")
+endif()
 if(PRELOAD)
   list(APPEND env "LD_PRELOAD=${PRELOAD}" "ASAN_OPTIONS=detect_leaks=0")
 endif()
