@@ -73,7 +73,9 @@ def test_vectorised_evaluation_matches_single_points(cube_surface):
         c = S.curvature(*args)
         assert C["k1"][i] == c["k1"] and C["k2"][i] == c["k2"]
     assert np.allclose(np.linalg.norm(N, axis=1), 1.0, atol=1e-14)
-    assert np.array_equal(J["position"], X)
+    # Order-2 jets and order-0 positions take different code paths since the evaluation is templated
+    # on the derivative order (b07ea2a): equal to rounding (~4e-15 mm), not bit for bit.
+    assert np.allclose(J["position"], X, rtol=0, atol=1e-13)
     # Broadcasting a scalar quad / s / t.
     assert np.array_equal(S.positions(3, s[:5], 0.25), np.array([S.position(3, float(x), 0.25) for x in s[:5]]))
     assert S.evaluate(0, 0.5, 0.5, order=0).keys() == {"position"}
