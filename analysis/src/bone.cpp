@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <cmath>
 
+#include <tbb/parallel_for.h>
+
 #include "carpus/surface/error.h"
 #include "carpus/surface/mesh_query.h"
 #include "carpus/surface/tessellation.h"
@@ -16,6 +18,38 @@ struct Bone::Impl {
   std::optional<TriangleMeshQuery> mesh;   // the sample triangles: exact answers of mesh bones
   std::optional<TriangleMeshQuery> cull;   // smooth bones: a coarse tessellation for culling
   double cullError = 0;                    // its padded distance bound to the smooth surface
+  // Distance grid (bone frame): lower bounds of the distance to the bone at cell centres, for O(1)
+  // rejection of far points: d(x) >= grid(c) - |x - c| (distance is 1-Lipschitz).
+  Eigen::Vector3d gridOrigin = Eigen::Vector3d::Zero();  // centre of cell (0, 0, 0)
+  Eigen::Vector3i gridSize = Eigen::Vector3i::Zero();
+  double gridStep = 1.0;
+  std::vector<double> grid;
+
+  // A lower bound of the distance from x to the bone (0 when unknown).
+  double lowerBound(const Eigen::Vector3d& x) const {
+    if (grid.empty()) return 0;
+    const Eigen::Vector3d u = (x - gridOrigin) / gridStep;
+    Eigen::Vector3i c;
+    for (int k = 0; k < 3; ++k) c[k] = std::clamp(static_cast<int>(std::lround(u[k])), 0, gridSize[k] - 1);
+    const Eigen::Vector3d centre = gridOrigin + gridStep * c.cast<double>();
+    const double v = grid[(static_cast<std::size_t>(c[2]) * gridSize[1] + c[1]) * gridSize[0] + c[0]];
+    return v - (x - centre).norm();
+  }
+  void buildGrid(const TriangleMeshQuery& mesh, double pad, double margin, double step) {
+    gridStep = step;
+    const Eigen::Vector3d lo = bounds.min().array() - margin, hi = bounds.max().array() + margin;
+    for (int k = 0; k < 3; ++k) gridSize[k] = std::max(1, static_cast<int>(std::ceil((hi[k] - lo[k]) / step)) + 1);
+    gridOrigin = lo;
+    grid.assign(static_cast<std::size_t>(gridSize.prod()), 0.0);
+    tbb::parallel_for(0, gridSize[2], [&](int z) {
+      for (int y = 0; y < gridSize[1]; ++y)
+        for (int x = 0; x < gridSize[0]; ++x) {
+          const Eigen::Vector3d c = gridOrigin + step * Eigen::Vector3d(x, y, z);
+          const auto p = mesh.closestPoint(c);
+          grid[(static_cast<std::size_t>(z) * gridSize[1] + y) * gridSize[0] + x] = p ? p->distance - pad : 0.0;
+        }
+    });
+  }
   Eigen::MatrixX3d samples, normals;
   Eigen::MatrixX3i triangles;
   std::vector<SurfacePoint> sites;
@@ -68,6 +102,9 @@ double tessellationGap(const ManifoldSurface& surface, const Tessellation& tess)
   return 2 * err;
 }
 
+constexpr double kGridMargin = 6.0;  // mm around the bone: beyond it the bounding box rejects
+constexpr double kGridStep = 1.0;    // mm
+
 }  // namespace
 
 Bone Bone::fromSurface(const std::string& name, const ManifoldSurface& surface, const BoneOptions& options) {
@@ -99,6 +136,7 @@ Bone Bone::fromSurface(const std::string& name, const ManifoldSurface& surface, 
                                      impl->samples.colwise().maxCoeff().transpose());
   impl->bounds.min().array() -= impl->tessError;
   impl->bounds.max().array() += impl->tessError;
+  impl->buildGrid(*impl->cull, impl->cullError, kGridMargin, kGridStep);
   return Bone(std::move(impl));
 }
 
@@ -111,6 +149,7 @@ Bone Bone::fromMesh(const std::string& name, const PolygonMesh& mesh) {
   impl->triangles = impl->mesh->triangles();
   impl->bounds = Eigen::AlignedBox3d(impl->samples.colwise().minCoeff().transpose(),
                                      impl->samples.colwise().maxCoeff().transpose());
+  impl->buildGrid(*impl->mesh, 0.0, kGridMargin, kGridStep);
   return Bone(std::move(impl));
 }
 
@@ -127,6 +166,7 @@ double Bone::tessellationError() const { return impl_->tessError; }
 std::optional<BoneFoot> Bone::closestPoint(const Eigen::Vector3d& x, double maxDistance) const {
   if (!x.allFinite()) CARPUS_THROW_INPUT("bone '", impl_->name, "': closest point of a non-finite point");
   const Impl& m = *impl_;
+  if (std::isfinite(maxDistance) && m.lowerBound(x) > maxDistance) return std::nullopt;
   if (!m.surface) {
     const auto p = m.mesh->closestPoint(x, maxDistance);
     if (!p) return std::nullopt;

@@ -262,6 +262,7 @@ struct ContactField::Impl {
   double farValue = 0;
   mutable std::unordered_map<std::uint64_t, double> midpoints;
   mutable int queries = 0;
+  std::vector<std::pair<double, int>> byMin;  // (smallest vertex value, triangle), ascending
 
   double value(int i) const {
     const double d = map->distance[i];
@@ -297,6 +298,13 @@ ContactField::ContactField(const PosedBone& A, const PosedBone& B, const Distanc
   impl_->toB = B.pose.inverse();
   impl_->map = &map;
   impl_->farValue = map.maxDistance;
+  const Eigen::MatrixX3i& F = A.bone->triangles();
+  impl_->byMin.reserve(static_cast<std::size_t>(F.rows()));
+  for (Eigen::Index f = 0; f < F.rows(); ++f) {
+    const double lo = std::min({impl_->value(F(f, 0)), impl_->value(F(f, 1)), impl_->value(F(f, 2))});
+    if (lo < impl_->farValue) impl_->byMin.emplace_back(lo, static_cast<int>(f));
+  }
+  std::sort(impl_->byMin.begin(), impl_->byMin.end());
 }
 
 ContactField::~ContactField() = default;
@@ -313,11 +321,15 @@ ContactRegion ContactField::region(double threshold) const {
   r.threshold = threshold;
   Eigen::Vector3d moment = Eigen::Vector3d::Zero();
   double integral = 0;
-  for (Eigen::Index f = 0; f < F.rows(); ++f) {
+  // Triangles whose smallest vertex value is above the threshold are skipped (the quadratic's
+  // interior minimum below all three vertex values is not looked for: it only matters for regions
+  // smaller than one sample triangle).
+  for (const auto& [lo, fi] : m.byMin) {
+    if (lo > threshold) break;
+    const Eigen::Index f = fi;
     const int i0 = F(f, 0), i1 = F(f, 1), i2 = F(f, 2);
     const double d0 = m.value(i0), d1 = m.value(i1), d2 = m.value(i2);
-    const double lo = std::min({d0, d1, d2}), hi = std::max({d0, d1, d2});
-    if (lo > threshold) continue;
+    const double hi = std::max({d0, d1, d2});
     const Eigen::Vector3d p[3] = {V.row(i0).transpose(), V.row(i1).transpose(), V.row(i2).transpose()};
     const bool far = !std::isfinite(m.map->distance[i0]) || !std::isfinite(m.map->distance[i1]) ||
                      !std::isfinite(m.map->distance[i2]);
@@ -370,11 +382,30 @@ std::optional<double> ContactField::thresholdForArea(double targetArea, double l
                        impl_->farValue, " mm");
   if (region(hi).area < targetArea) return std::nullopt;
   if (region(lo).area >= targetArea) return lo;
-  while (hi - lo > 1e-6) {
-    const double mid = 0.5 * (lo + hi);
-    (region(mid).area < targetArea ? lo : hi) = mid;
+  // The area is continuous and non-decreasing in the threshold: safeguarded secant (regula falsi
+  // with the Illinois modification) on the bracket, to 1e-6 mm; a few region evaluations.
+  double a = lo, b = hi, fa = region(a).area - targetArea, fb = region(b).area - targetArea;
+  int side = 0;
+  for (int it = 0; it < 100 && b - a > 1e-6; ++it) {
+    double c = fb != fa ? b - fb * (b - a) / (fb - fa) : 0.5 * (a + b);
+    if (!(c > a && c < b)) c = 0.5 * (a + b);
+    const double fc = region(c).area - targetArea;
+    if (fc == 0) return c;
+    if ((fc < 0) == (fa < 0)) {
+      a = c;
+      fa = fc;
+      if (side == -1) fb *= 0.5;
+      side = -1;
+    } else {
+      b = c;
+      fb = fc;
+      if (side == 1) fa *= 0.5;
+      side = 1;
+    }
+    // Tighten to 1e-6: once the secant point is close, bracket it.
+    if (b - a > 1e-6 && std::abs(fc) < 1e-9 * targetArea) return c;
   }
-  return 0.5 * (lo + hi);
+  return 0.5 * (a + b);
 }
 
 }  // namespace carpus::analysis
