@@ -72,11 +72,6 @@ RigidTransform fromIsometry(const Eigen::Isometry3d& T) {
 }
 
 nlohmann::json vec(const Eigen::Vector3d& v) { return {v.x(), v.y(), v.z()}; }
-nlohmann::json matrixRows(const Eigen::Matrix4d& M) {
-  nlohmann::json rows = nlohmann::json::array();
-  for (int r = 0; r < 4; ++r) rows.push_back({M(r, 0), M(r, 1), M(r, 2), M(r, 3)});
-  return rows;
-}
 
 void makeFolder(const std::filesystem::path& folder) {
   namespace fs = std::filesystem;

@@ -127,7 +127,7 @@ TEST_F(BadCliInput, ValuesTheLibraryRejectsAreInputErrors) {
   expectFailure("phantom --shape lunate --noise-mm nan -o ph", 1,
                 "CtOptions.noiseSigma is nan mm; expected a finite value >= 0");
   expectFailure("phantom --shape nonexistent -o ph", 1,
-                "unknown phantom shape 'nonexistent'; known shapes: scaphoid, lunate, capitate, torus, radius");
+                "unknown phantom shape 'nonexistent'; known shapes: scaphoid, lunate, capitate, torus, radius, triquetrum, pisiform, trapezium, trapezoid, hamate, ulna, metacarpal");
   expectFailure("convert cube.obj o.ply --scale 0", 1,
                 "cube.obj: MeshReadOptions::unitScale must be positive and finite, got 0");
   expectFailure("convert cube.obj o.ply --scale nan", 1,
