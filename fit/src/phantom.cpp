@@ -537,6 +537,12 @@ ShapeDef metacarpal(Params& P) {
   const double stop = P("shaft_top_z", 4.0);
   const double cut = P("cut_z", -16.0);
   const double k = P("blend", 1.5);
+  // A dorsal tubercle off the axis (like the insertion tubercles of real bases): without it the
+  // base is nearly symmetric about its shaft and a scan does not fix its roll.
+  const double tx = P("tubercle_center_x", 2.5);
+  const double ty = P("tubercle_center_y", 3.6);
+  const double tz = P("tubercle_center_z", -3.0);
+  const double tr = P("tubercle_radius", 2.4);
   ShapeDef s;
   s.kUnion = k;
   s.open = true;
@@ -544,6 +550,7 @@ ShapeDef metacarpal(Params& P) {
   const Eigen::Vector3d cb = Eigen::Vector3d::Zero();
   s.unite.push_back(ellipsoid(Eigen::Vector3d(0, 0, stop - sz), {sx, sy, sz}));
   s.unite.push_back(ellipsoid(cb, {bx, by, bz}));
+  s.unite.push_back(ellipsoid(Eigen::Vector3d(tx, ty, tz), {tr, tr, 1.3 * tr}));
   const Eigen::Vector3d shaft(0, 0, cut + 4.0);
   s.landmarks = {{"base_apex", cb, Eigen::Vector3d::UnitZ()},
                  {"base_dorsal", cb, Eigen::Vector3d::UnitY()},
