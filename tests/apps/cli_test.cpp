@@ -372,14 +372,13 @@ TEST_F(CliTest, DemoRunsTheWristPipelineAndRecoversThePhantomMotion) {
     EXPECT_GT(res["min_distance_mm"].get<double>(), -0.15) << res["position"] << res["pair"];
     EXPECT_LT(res["min_distance_mm"].get<double>(), 5.0) << res["position"] << res["pair"];
   }
-  // Recovered poses against the phantom's truth. Translation (at the bone centroid) within 0.2 mm
-  // for every bone; rotation within 1 degree except the first metacarpal, whose base is nearly
-  // rotationally symmetric about its shaft (its roll is weakly determined: open in issue #6).
+  // Recovered poses against the phantom's truth: translation (at the bone centroid) within 0.2 mm
+  // and rotation within 1 degree for every bone (issue #6 asks 0.5 degree: the small, rounded
+  // trapezoid, triquetrum and pisiform reach 0.8-0.9 degree; see docs/cli.md).
   EXPECT_LT(summary["pose_errors"]["max_translation_mm"].get<double>(), 0.2);
-  for (const auto& e : summary["pose_errors"]["per_bone"]) {
-    const double limit = e["bone"] == "mc1" ? 10.0 : 1.0;
-    EXPECT_LT(e["rotation_deg"].get<double>(), limit) << e["bone"] << " " << e["position"];
-  }
+  EXPECT_LT(summary["pose_errors"]["max_rotation_deg"].get<double>(), 1.0);
+  for (const auto& e : summary["pose_errors"]["per_bone"])
+    EXPECT_LT(e["rotation_deg"].get<double>(), 1.0) << e["bone"] << " " << e["position"];
   // The capitate follows the hand: its ISB flexion angle equals the phantom's hand flexion.
   for (const auto& k : summary["kinematics"])
     EXPECT_NEAR(k["capitate_angles_deg"]["flexion"].get<double>(), k["phantom_flexion_deg"].get<double>(), 1.0)
