@@ -52,6 +52,14 @@ function(carpus_add_library name)
   # errno is never read, so sqrt and friends can stay inline instructions.
   target_compile_options(carpus_${name} PRIVATE ${CARPUS_WARNINGS} $<$<CXX_COMPILER_ID:GNU>:-fcx-limited-range> -fno-math-errno)
   target_link_libraries(carpus_${name} PUBLIC ${ARG_PUBLIC_LINKS} PRIVATE ${ARG_PRIVATE_LINKS})
+  if(CARPUS_SANITIZE)
+    # An installed sanitized package makes its consumers sanitized too: Eigen allocates differently
+    # under ASan, so a plain consumer would free the library's Eigen memory with the wrong function.
+    target_compile_options(carpus_${name} INTERFACE $<INSTALL_INTERFACE:-fsanitize=address>
+      $<INSTALL_INTERFACE:-fsanitize=undefined> $<INSTALL_INTERFACE:-fno-omit-frame-pointer>)
+    target_link_options(carpus_${name} INTERFACE $<INSTALL_INTERFACE:-fsanitize=address>
+      $<INSTALL_INTERFACE:-fsanitize=undefined>)
+  endif()
   install(TARGETS carpus_${name} EXPORT carpusTargets
     ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR} LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR})
   install(DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/${name}/include/carpus DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
