@@ -15,7 +15,7 @@ struct Bone::Impl {
   std::string name;
   std::optional<ManifoldSurface> surface;
   std::optional<SurfaceQuery> query;       // smooth bones: exact answers
-  std::optional<TriangleMeshQuery> mesh;   // the sample triangles: exact answers of mesh bones
+  std::optional<TriangleMeshQuery> mesh;   // mesh bones: the mesh, exact answers (unset for smooth bones)
   std::optional<TriangleMeshQuery> cull;   // smooth bones: a coarse tessellation for culling
   double cullError = 0;                    // its padded distance bound to the smooth surface
   // Distance grid (bone frame): lower bounds of the distance to the bone at cell centres, for O(1)
@@ -35,7 +35,7 @@ struct Bone::Impl {
     const double v = grid[(static_cast<std::size_t>(c[2]) * gridSize[1] + c[1]) * gridSize[0] + c[0]];
     return v - (x - centre).norm();
   }
-  void buildGrid(const TriangleMeshQuery& mesh, double pad, double margin, double step) {
+  void buildGrid(const TriangleMeshQuery& index, double pad, double margin, double step) {
     gridStep = step;
     const Eigen::Vector3d lo = bounds.min().array() - margin, hi = bounds.max().array() + margin;
     for (int k = 0; k < 3; ++k) gridSize[k] = std::max(1, static_cast<int>(std::ceil((hi[k] - lo[k]) / step)) + 1);
@@ -45,7 +45,7 @@ struct Bone::Impl {
       for (int y = 0; y < gridSize[1]; ++y)
         for (int x = 0; x < gridSize[0]; ++x) {
           const Eigen::Vector3d c = gridOrigin + step * Eigen::Vector3d(x, y, z);
-          const auto p = mesh.closestPoint(c);
+          const auto p = index.closestPoint(c);
           grid[(static_cast<std::size_t>(z) * gridSize[1] + y) * gridSize[0] + x] = p ? p->distance - pad : 0.0;
         }
     });
@@ -123,7 +123,6 @@ Bone Bone::fromSurface(const std::string& name, const ManifoldSurface& surface, 
   impl->normals = tess.mesh.normals;
   impl->triangles = toTriangles(tess.mesh);
   impl->sites = tess.sites;
-  impl->mesh.emplace(tess.mesh, "bone '" + name + "'");
   // Tessellation errors (sample triangles, coarse culling triangles): see tessellationGap(); the
   // culling mesh has 2 cells per quad side, so a ball of the cut-off radius meets few triangles.
   const double ratio = static_cast<double>(options.indexResolution) / options.resolution;

@@ -208,9 +208,8 @@ ClosestPair closestPair(const PosedBone& A, const PosedBone& B, const DistanceMa
   }
   // Alternating projections: each half-step cannot increase |pA - pB|.
   const RigidTransform toA = A.pose.inverse(), toB = B.pose.inverse();
+  // `out` keeps the best pair seen (it starts as the best sample); pA, pB are the current iterates.
   Eigen::Vector3d pA = out.onA, pB = out.onB;
-  double dist = (pA - pB).norm(), best2 = dist;
-  Eigen::Vector3d bestA = pA, bestB = pB;
   const double scale = std::max(1.0, A.bone->bounds().diagonal().norm());
   // The first projections are global; later ones refine locally from the previous feet (the
   // iterates move continuously, so the local answer is the global one of this pair of basins).
@@ -226,24 +225,16 @@ ClosestPair closestPair(const PosedBone& A, const PosedBone& B, const DistanceMa
     const double moved = std::max((nA - pA).norm(), (nB - pB).norm());
     pA = nA;
     pB = nB;
-    if (nd < best2) {
-      best2 = nd;
-      bestA = nA;
-      bestB = nB;
+    if (nd < out.distance) {
+      out.distance = nd;
+      out.onA = nA;
+      out.onB = nB;
     }
     // Linear convergence; the exact closest points are accurate to ~1e-12 relative.
     if (moved < 1e-10 * scale) {
       out.refined = true;
       break;
     }
-  }
-  dist = best2;
-  pA = bestA;
-  pB = bestB;
-  if (dist <= out.distance) {
-    out.distance = dist;
-    out.onA = pA;
-    out.onB = pB;
   }
   return out;
 }
