@@ -11,7 +11,7 @@ PACKAGES=(
   libcli11-dev nlohmann-json3-dev libstb-dev
 )
 if [ "${CARPUS_WITH_PYTHON:-1}" = "1" ]; then
-  PACKAGES+=(pybind11-dev python3-dev python3-numpy python3-pytest)
+  PACKAGES+=(pybind11-dev python3-dev python3-numpy python3-pytest python3-distributed)
 fi
 # clang + its sanitizer/libFuzzer runtimes: the fuzz targets (scripts/fuzz.sh). The sanitizer run of
 # scripts/test.sh uses GCC's ASan/UBSan (libasan, libubsan come with build-essential).
