@@ -115,6 +115,8 @@ Scene parseScene(const std::string& text, const std::string& source, const std::
     j = Json::parse(text);
   } catch (const Json::parse_error& e) {
     CARPUS_THROW_INPUT(source, ": invalid JSON at byte ", e.byte, ": ", e.what());
+  } catch (const Json::exception& e) {  // out_of_range: a number beyond double range, e.g. 1e400
+    CARPUS_THROW_INPUT(source, ": invalid JSON: ", e.what());
   }
   if (!j.is_object()) c.fail("top level", "expected a JSON object");
   static const std::set<std::string> known{"bones", "positions", "pairs", "thresholds_mm", "target_area_mm2",

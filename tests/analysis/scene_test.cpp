@@ -11,6 +11,7 @@
 #include <Eigen/Geometry>
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <map>
 
 #include "carpus/analysis/batch.h"
@@ -180,4 +181,25 @@ TEST(Scene, BadFilesGiveClearErrors) {
   EXPECT_THAT(error(big), HasSubstr("contact threshold 7 mm must be in (0, max distance 6 mm)"));
   EXPECT_THAT(error(scene("[]")), HasSubstr("pairs"));
   EXPECT_THROW(ca::readScene((d.dir / "absent.json").string()), carpus::InvalidInput);
+}
+
+// Inputs the scene fuzzer found (fuzz/regressions/scene/): each must give a clean InvalidInput that
+// names the file, never another exception type.
+TEST(Scene, FuzzerRegressionInputs) {
+  const fs::path dir = fs::path(CARPUS_SOURCE_DIR) / "fuzz" / "regressions" / "scene";
+  ASSERT_TRUE(fs::is_directory(dir)) << dir;
+  int n = 0;
+  for (const auto& e : fs::directory_iterator(dir)) {
+    std::ifstream in(e.path(), std::ios::binary);
+    const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    std::string message = "no error";
+    try {
+      ca::parseScene(text, "regression.json", dir.string());
+    } catch (const carpus::InvalidInput& ex) {
+      message = ex.what();
+    }
+    EXPECT_THAT(message, HasSubstr("regression.json: invalid JSON")) << e.path();
+    ++n;
+  }
+  EXPECT_GE(n, 1);
 }
