@@ -5,6 +5,7 @@
 #include <filesystem>
 #include <iostream>
 
+#include "carpus/surface/atomic_file.h"
 #include "carpus/surface/chart_atlas.h"
 #include "carpus/surface/error.h"
 #include "commands.h"
@@ -69,6 +70,15 @@ void checkOutputFolder(const std::string& path) {
   while (!p.empty() && !fs::exists(p, ec) && p != p.parent_path()) p = p.parent_path();
   if (!fs::is_directory(p, ec))
     throw InvalidInput(path + ": cannot create the folder: " + p.string() + " is not a folder");
+}
+
+void beginOutputWrites(const std::string& dir, const std::string& marker) {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  const fs::path markerPath = fs::path(dir) / marker;
+  fs::remove(markerPath, ec);
+  if (ec) throw InvalidInput(markerPath.string() + ": cannot remove the previous run's marker: " + ec.message());
+  removeStaleTemporaryFiles(dir);
 }
 
 void checkOutputPath(const std::string& path) {

@@ -40,10 +40,16 @@ int runAnalyze(const AnalyzeArgs& a) {
   analysis::ReportOptions rep;
   rep.meshes = !a.noMeshes;
   rep.pictures = !a.noPictures;
+  // summary.json is the completion marker: removed before and written after every other file, so
+  // a folder without it holds an interrupted run (rerun to complete it; docs/reliability.md).
+  beginOutputWrites(a.output, "summary.json");
   const auto files = analysis::writeReport(a.output, scene, result, rep);
   nlohmann::json summary = nlohmann::json::parse(analysis::resultsJson(scene, result));
   summary["scene"] = a.scene;
   summary["files"] = files.size() + 1;
+  nlohmann::json outputs = nlohmann::json::array();
+  for (const std::string& f : files) outputs.push_back(fs::path(f).lexically_relative(a.output).generic_string());
+  summary["outputs"] = outputs;
   const std::string summaryPath = (fs::path(a.output) / "summary.json").string();
   writeFileAtomically(summaryPath, [&](std::ostream& os) { os << summary.dump(2) << '\n'; });
   nlohmann::json brief;

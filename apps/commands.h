@@ -67,6 +67,11 @@ void checkOutputPath(const std::string& path);
 /// Checks, before any work is done, that folder `path` exists or can be created: the nearest
 /// existing ancestor is a folder. Throws carpus::InvalidInput "<path>: cannot write ..." otherwise.
 void checkOutputFolder(const std::string& path);
+/// Called when a run has computed everything and starts writing into folder `dir`: removes the
+/// completion marker `dir/marker` (written last, so a folder without it holds an unfinished run)
+/// and the temporary files a killed earlier run left (removeStaleTemporaryFiles). Finished files
+/// of the earlier run stay until they are replaced atomically.
+void beginOutputWrites(const std::string& dir, const std::string& marker);
 
 /// Finds a bundled data file (relative path, e.g. "generators/genus2.obj") in $CARPUS_DATA_DIR,
 /// then the source tree's data/ folder, then the installed share/carpus folder. Throws InvalidInput

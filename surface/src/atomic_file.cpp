@@ -1,11 +1,16 @@
 #include "carpus/surface/atomic_file.h"
 
+#include <signal.h>
 #include <unistd.h>
 
 #include <atomic>
 #include <cerrno>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
+#include <filesystem>
+#include <regex>
+#include <vector>
 
 #include "carpus/surface/error.h"
 
@@ -15,6 +20,18 @@ namespace {
 std::atomic<unsigned> temporaryCounter{0};
 
 std::string errnoText(int err) { return err != 0 ? std::strerror(err) : "unknown error"; }
+
+/// CARPUS_FAULT_EXIT_AT_WRITE as a number (0 when unset or not a positive number).
+unsigned faultExitAtWrite() {
+  static const unsigned n = [] {
+    const char* v = std::getenv("CARPUS_FAULT_EXIT_AT_WRITE");
+    if (v == nullptr || *v == '\0') return 0u;
+    char* end = nullptr;
+    const unsigned long x = std::strtoul(v, &end, 10);
+    return (end != nullptr && *end == '\0' && x > 0 && x < 1000000000ul) ? static_cast<unsigned>(x) : 0u;
+  }();
+  return n;
+}
 }  // namespace
 
 AtomicFile::AtomicFile(std::string path) : path_(std::move(path)) {
@@ -27,6 +44,11 @@ AtomicFile::AtomicFile(std::string path) : path_(std::move(path)) {
     const int err = errno;
     CARPUS_THROW_INPUT(path_, ": cannot create file for writing (temporary file ", temp_,
                        "): ", errnoText(err));
+  }
+  if (const unsigned fault = faultExitAtWrite(); fault != 0 && temporaryCounter.load() == fault) {
+    out_ << "partial";
+    out_.flush();
+    std::_Exit(kFaultExitStatus);
   }
 }
 
@@ -60,6 +82,29 @@ void writeFileAtomically(const std::string& path, const std::function<void(std::
   AtomicFile file(path);
   write(file.stream());
   file.commit();
+}
+
+int removeStaleTemporaryFiles(const std::string& folder) {
+  namespace fs = std::filesystem;
+  static const std::regex pattern(R"(.+\.tmp\.([0-9]+)\.[0-9]+)");
+  std::error_code ec;
+  if (!fs::is_directory(folder, ec)) return 0;
+  std::vector<fs::path> stale;
+  for (fs::recursive_directory_iterator it(folder, fs::directory_options::skip_permission_denied, ec), end;
+       !ec && it != end; it.increment(ec)) {
+    if (!it->is_regular_file(ec)) continue;
+    std::smatch m;
+    const std::string name = it->path().filename().string();
+    if (!std::regex_match(name, m, pattern)) continue;
+    const long pid = std::strtol(m[1].str().c_str(), nullptr, 10);
+    // kill(pid, 0) fails with ESRCH when no such process exists (EPERM: it exists, not ours).
+    if (pid > 0 && pid != static_cast<long>(::getpid()) && ::kill(static_cast<pid_t>(pid), 0) != 0 && errno == ESRCH)
+      stale.push_back(it->path());
+  }
+  int removed = 0;
+  for (const fs::path& p : stale)
+    if (fs::remove(p, ec)) ++removed;
+  return removed;
 }
 
 }  // namespace carpus

@@ -44,4 +44,15 @@ class AtomicFile {
 /// exception propagates and the target is left untouched.
 void writeFileAtomically(const std::string& path, const std::function<void(std::ostream&)>& write);
 
+/// Removes the temporary files "<name>.tmp.<pid>.<n>" under `folder` (recursively) whose writing
+/// process no longer runs: what a killed run leaves behind. Files of running processes (another
+/// carpus writing there right now) are kept. Returns the number removed; a missing folder is 0.
+int removeStaleTemporaryFiles(const std::string& folder);
+
+/// Fault injection for tests of interrupted runs: when the environment variable
+/// CARPUS_FAULT_EXIT_AT_WRITE is N > 0, the N-th AtomicFile of the process (counting from 1) ends
+/// the process with _Exit(86) right after creating its temporary file, as a kill during a write
+/// would. Read once per process; unset (the normal case) costs nothing.
+inline constexpr int kFaultExitStatus = 86;
+
 }  // namespace carpus
