@@ -40,6 +40,9 @@ struct ShapeModel {
   /// Per mode (largest first): variance (mm^2, area-weighted mean of squared displacement), its
   /// share of the total variance, and the cumulative share.
   Eigen::VectorXd variance, explained, cumulative;
+  /// Total variance of the cohort (mm^2): sum over all n - 1 modes, also those not kept, so that
+  /// explained[j] = variance[j] / totalVariance.
+  double totalVariance = 0;
   /// modes[j]: control-point displacement of mode j for one standard deviation (+1 SD), so that
   /// mean + c * modes[j] is the shape c SD along mode j. Unit RMS (area-weighted) displacement
   /// times sqrt(variance[j]).
