@@ -282,7 +282,11 @@ ShapeModel buildShapeModel(const std::vector<std::string>& subjects,
   Eigen::VectorXd w = Eigen::VectorXd::Zero(static_cast<Eigen::Index>(sites.size()));
   for (std::size_t i = 0; i < nz; ++i) {
     P[i] = A * Eigen::MatrixX3d(surfaces[i]->controlPoints());
-    w += siteAreas(*surfaces[i], sites, r, options.threads) * nInv;
+    const Eigen::VectorXd a = siteAreas(*surfaces[i], sites, r, options.threads);
+    if (!(a.sum() > 0) || !a.allFinite())
+      CARPUS_THROW_INPUT("shape model: the surface of subject '", subjects[i], "' is degenerate (area ", a.sum(),
+                         " mm^2)");
+    w += a * nInv;
   }
   for (Eigen::Index k = 0; k < w.size(); ++k)
     if (!(w[k] > 0) || !std::isfinite(w[k]))

@@ -5,6 +5,12 @@
 // correspondence samples, then principal component analysis of the aligned shapes with the surface
 // metric (area-weighted samples), modes expressed as control-point displacements so that every mode
 // shape is again a smooth manifold surface. docs/shape_statistics.md.
+//
+// Correspondence is only as good as the fits: subjects must be fitted from a consistently placed
+// generator (a start on another principal-axes sign choice gives a parameterisation turned by 180
+// degrees, which shows up as a large residualRms of that subject).
+// Conventions: mm; the mean frame is the first subject's own frame (the mean is put rigidly onto
+// the first subject); mode indices are 0-based here and 1-based in the report files.
 #pragma once
 
 #include <Eigen/Core>
@@ -19,8 +25,9 @@
 namespace carpus::analysis {
 
 struct ShapeStatisticsOptions {
-  int resolution = 6;          ///< correspondence samples: a resolution x resolution grid per quad
-  bool scaling = false;        ///< similarity Procrustes (size removed); default rigid (size kept)
+  int resolution = 6;          ///< correspondence samples: a resolution x resolution grid of cell centres per quad, [1, 64]
+                               ///< (distanceToMean: cells per quad side of the sample tessellation)
+  bool scaling = false;        ///< similarity Procrustes (size removed, geometric mean of the scales 1); default rigid (size kept)
   int maxModes = 0;            ///< modes kept; 0 = all (at most subjects - 1)
   double tolerance = 1e-10;    ///< Procrustes convergence: RMS change of the mean samples, mm
   int maxIterations = 100;     ///< Procrustes iterations; NoConvergence is an error, not a silent result
@@ -35,7 +42,7 @@ struct ShapeModel {
   /// subject is first scaled by scale[i] about the origin of its frame.
   std::vector<kinematics::RigidTransform> alignment;
   std::vector<double> scale;                         ///< 1 without scaling
-  std::vector<SurfacePoint> sites;                   ///< the correspondence sites (quad, s, t)
+  std::vector<SurfacePoint> sites;                   ///< the correspondence sites (quad, s, t): quad-major, then s, then t
   Eigen::VectorXd siteWeights;                       ///< area weight of each site on the mean (sum = mean area, mm^2)
   /// Per mode (largest first): variance (mm^2, area-weighted mean of squared displacement), its
   /// share of the total variance, and the cumulative share.
@@ -47,7 +54,7 @@ struct ShapeModel {
   /// mean + c * modes[j] is the shape c SD along mode j. Unit RMS (area-weighted) displacement
   /// times sqrt(variance[j]).
   std::vector<ControlPoints> modes;
-  Eigen::MatrixXd scores;                            ///< subjects x modes, in SD units
+  Eigen::MatrixXd scores;                            ///< subjects x modes, in SD units (each column: mean 0, sample SD 1)
   Eigen::VectorXd residualRms;                       ///< per subject: RMS (mm) of aligned subject - mean at the sites
   int iterations = 0;                                ///< Procrustes iterations used
 };
@@ -61,11 +68,14 @@ ShapeModel buildShapeModel(const std::vector<std::string>& subjects,
                            const std::vector<const ManifoldSurface*>& surfaces,
                            const ShapeStatisticsOptions& options = {});
 
-/// The shape `sd` standard deviations along mode `mode` (mean frame). Throws InvalidInput for a
-/// mode index out of range.
+/// The shape `sd` standard deviations along mode `mode` (mean frame): control points mean + sd *
+/// modes[mode]; generator and manifold vertices stay the mean's (the control points define the
+/// surface). Throws InvalidInput for a mode index out of range or a non-finite sd.
 ManifoldSurface modeShape(const ShapeModel& model, int mode, double sd);
 
-/// The surface of subject i moved (and scaled) onto the mean frame.
+/// The surface of subject i moved (and scaled) onto the mean frame: all three geometry arrays
+/// transformed (the control-point weights sum to one, so this is the moved surface exactly).
+/// Throws InvalidInput for an index out of range or a surface of another topology.
 ManifoldSurface alignedSubject(const ShapeModel& model, const ManifoldSurface& subject, int i);
 
 /// Where the surface point `site` lies on each subject: rows = subjects, in the mean frame when
@@ -75,13 +85,17 @@ Eigen::MatrixX3d pointAcrossSubjects(const ShapeModel& model,
                                      const SurfacePoint& site, bool aligned = true);
 
 /// Signed distance map of the aligned subject i to the mean surface, sampled on the subject
-/// (exact closest points on the mean; > 0 outside the mean).
+/// (vertices of its tessellation with options.resolution cells per quad side; exact closest points
+/// on the mean, no cut-off; > 0 outside the mean), world frame = mean frame.
 DistanceMap distanceToMean(const ShapeModel& model, const ManifoldSurface& subject, int i,
                            const ShapeStatisticsOptions& options = {});
 
 struct ShapeReportOptions {
-  int modesWritten = 3;        ///< modes written as surfaces/meshes at -2, +2 SD
-  bool pictures = true;        ///< PNG of the mean coloured by mode magnitudes, and of each subject's map
+  int modesWritten = 3;        ///< modes written as surfaces/meshes at -2, +2 SD (at most the model's), >= 0
+  /// PNG of the mean coloured by each written mode's +1 SD normal displacement
+  /// (pictures/mean_mode<k>.png), and of each subject's map (pictures/<subject>.png, one common
+  /// symmetric colour range); all seen along the mean's axis of least spread.
+  bool pictures = true;
   int pictureWidth = 640, pictureHeight = 480;
 };
 
@@ -90,6 +104,10 @@ struct ShapeReportOptions {
 /// per mode, residual_rms_mm), alignment.csv (subject, 4x4 row-major, scale), maps/<subject>.ply and
 /// .vtk (distance to the mean), pictures/*.png, model.json (all of the figures). Everything is
 /// computed before the first file is written; each file atomically. Returns the files written.
+/// k counts from 1; subject names become file names with characters other than letters, digits,
+/// '-', '_' and '.' replaced by '_' (a clash gets "_<subject number>"). mean.ply carries, per
+/// written mode, mode<k>_normal_mm and mode<k>_magnitude_mm (+1 SD displacement). Throws
+/// InvalidInput for surfaces that do not match the model (count, topology) and on I/O errors.
 std::vector<std::string> writeShapeReport(const std::string& dir, const ShapeModel& model,
                                           const std::vector<const ManifoldSurface*>& surfaces,
                                           const ShapeReportOptions& options = {});
