@@ -3,7 +3,7 @@ project(carpus VERSION 0.1.0 LANGUAGES CXX)
 
 # carpus: smooth manifold surfaces of wrist bones, their fit, kinematics and joint-space analysis.
 # One library per folder; the links below encode the layer rule (docs/architecture.md):
-#   surface <- fit, kinematics <- analysis <- apps
+#   surface <- fit, kinematics <- analysis <- cohort (also uses fit) <- apps
 
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
@@ -77,6 +77,9 @@ carpus_optional_layer(kinematics PUBLIC_LINKS carpus::surface PRIVATE_LINKS TBB:
 carpus_optional_layer(fit PUBLIC_LINKS carpus::surface PRIVATE_LINKS TBB::tbb)
 if(TARGET carpus_kinematics)
   carpus_optional_layer(analysis PUBLIC_LINKS carpus::surface carpus::kinematics PRIVATE_LINKS TBB::tbb nlohmann_json::nlohmann_json)
+endif()
+if(TARGET carpus_analysis AND TARGET carpus_fit)
+  carpus_optional_layer(cohort PUBLIC_LINKS carpus::fit carpus::kinematics carpus::analysis PRIVATE_LINKS TBB::tbb nlohmann_json::nlohmann_json)
 endif()
 
 if(CARPUS_BUILD_APPS)

@@ -4,7 +4,7 @@ include(GoogleTest)
 
 get_filename_component(CARPUS_SHARED_DATA_DIR "${PROJECT_SOURCE_DIR}/../shared/data" ABSOLUTE)
 
-foreach(layer surface fit kinematics analysis apps)
+foreach(layer surface fit kinematics analysis cohort apps)
   file(GLOB test_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${layer}/*_test.cpp)
   list(LENGTH test_sources n_sources)
   if(n_sources EQUAL 0)

@@ -178,6 +178,16 @@ WristPhantom makeWristPhantom(const WristPhantomOptions& options) {
                        "; expected a value in [0, 0.1]");
   WristPhantom w;
   const auto& specs = boneSpecs();
+  std::vector<const ShapeVariation*> extra(specs.size(), nullptr);
+  for (const auto& [name, variation] : options.boneVariations) {
+    std::size_t b = 0;
+    while (b < specs.size() && name != specs[b].name) ++b;
+    if (b == specs.size())
+      CARPUS_THROW_INPUT("WristPhantomOptions.boneVariations: unknown wrist bone '", name, "'; bones: ",
+                         joined(wristBoneNames()));
+    if (extra[b]) CARPUS_THROW_INPUT("WristPhantomOptions.boneVariations: bone '", name, "' appears twice");
+    extra[b] = &variation;
+  }
   for (std::size_t b = 0; b < specs.size(); ++b) {
     const BoneSpec& s = specs[b];
     ShapeVariation v;
@@ -187,6 +197,14 @@ WristPhantom makeWristPhantom(const WristPhantomOptions& options) {
       v.seed = splitmix64(options.seed + b);
       if (v.seed == 0) v.seed = 1;
       v.amount = options.variationAmount;
+    }
+    if (extra[b]) {
+      v.scale *= extra[b]->scale;
+      v.proportions = v.proportions.cwiseProduct(extra[b]->proportions);
+      if (extra[b]->seed != 0) {
+        v.seed = extra[b]->seed;
+        v.amount = extra[b]->amount;
+      }
     }
     WristBone bone{s.name, makeShape(s.shape, v), Eigen::Isometry3d::Identity()};
     bone.placement.linear() = rotationOf(s);

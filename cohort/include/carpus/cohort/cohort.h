@@ -87,6 +87,7 @@ struct SubjectResult {
   std::string error;           ///< Failed: the message (names the file and what is wrong)
   double seconds = 0;          ///< work of this run (0 when skipped)
   std::string folder;          ///< DIR/subjects/<id>
+  std::vector<std::string> warnings;  ///< Done: e.g. a fit that stopped at its iteration limit, pairs skipped
 };
 
 /// Runs one subject into DIR/subjects/<id>/: the fits (<bone>.surface, fit_<bone>.json), the scene
@@ -95,16 +96,21 @@ struct SubjectResult {
 /// complete, so a folder without status.json never exists and an interrupted subject leaves only
 /// a .partial folder that the next run removes and redoes. A finished subject whose inputs have
 /// the same fingerprint (sizes and contents hash of every input file) is skipped unless `force`. A
-/// failure (bad file, fit that does not converge, ...) is returned as Failed with its message and
-/// recorded in DIR/subjects/<id>.failed.json (removed when the subject later succeeds); it never
-/// throws for the subject's own inputs. Single-threaded inside (deterministic, bit for bit).
+/// failure (missing or bad file, a fit that ends in NumericalIssue, ...) is returned as Failed with
+/// its message and recorded in DIR/subjects/<id>.failed.json (removed when the subject later
+/// succeeds; an earlier finished folder of the subject is removed, its results no longer match the
+/// inputs); it never throws for the subject's own inputs. A fit that stops at its iteration limit
+/// (NoConvergence) is kept, with a warning. Single-threaded inside (deterministic, bit for bit).
+/// Throws InvalidInput only when `subject` is out of range.
 SubjectResult runSubject(const Cohort& cohort, int subject, const std::string& dir,
                          const RunOptions& options = {});
 
 struct CohortSummary {
   std::vector<SubjectResult> subjects;   ///< in cohort order
   int done = 0, skipped = 0, failed = 0;
+  int notRun = 0;                         ///< subjects with neither results nor a recorded failure in DIR
   std::vector<std::string> shapeTypes;    ///< bone types with a shape model
+  std::vector<std::string> notes;         ///< e.g. bone types skipped by the shape statistics, and why
   std::vector<std::string> files;         ///< files written by summarizeCohort
   double seconds = 0;
 };
@@ -132,9 +138,11 @@ struct PhantomCohortOptions {
   std::vector<std::string> bones{"sca", "lun", "cap"};
   std::vector<std::string> positions{"neutral", "flex20", "ext20"};
   double sliceMm = 1.0, spacingMm = 0.2, noiseMm = 0.02;
-  double modeAmount = 0.06;   ///< SD of the two mode scores (relative stretch)
+  double modeAmount = 0.06;   ///< SD of the two mode scores (relative stretch); scores clamped to +-2 SD
   std::uint64_t seed = 1;
-  std::vector<int> brokenSubjects;  ///< subjects whose first point cloud is written corrupt (tests)
+  std::vector<int> brokenSubjects;  ///< subjects (0-based) whose first point cloud is written corrupt (tests)
+  int fitLevels = 3;          ///< written to cohort.json ("fit_levels")
+  int resolution = 8;         ///< written to cohort.json ("resolution")
 };
 std::string writePhantomCohort(const std::string& dir, const PhantomCohortOptions& options = {});
 

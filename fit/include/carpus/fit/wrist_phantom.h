@@ -47,6 +47,12 @@ struct WristPhantomOptions {
   /// amount = variationAmount} on top of its nominal scale and proportions (another "person").
   std::uint64_t seed = 0;
   double variationAmount = 0.04;  ///< relative spread of the per-bone variation, [0, 0.1]
+  /// Extra per-bone variation by bone name (wristBoneNames(), e.g. "lunate"): its scale and
+  /// proportions multiply the bone's nominal ones (and must keep them valid, see ShapeVariation);
+  /// a nonzero seed replaces the draw from `seed` for that bone (with its amount). Used by phantom
+  /// cohorts (cohort.h) to give subjects known shape modes. Empty (default): no change. An unknown
+  /// or repeated name throws InvalidInput.
+  std::vector<std::pair<std::string, ShapeVariation>> boneVariations;
 };
 
 struct WristPhantom {
