@@ -538,8 +538,9 @@ Eigen::MatrixX3i trianglesOf(const PolygonMesh& mesh) {
   return F;
 }
 
-// Viewing direction along the mean's axis of least spread (its broadest side faces the camera),
-// up along its axis of largest spread; signs fixed so the view is reproducible.
+// Viewing direction between the mean's axes of least and middle spread (its broadest side and one
+// flank are both seen), up along its axis of largest spread; signs fixed so the view is
+// reproducible.
 void meanView(const ShapeModel& model, Eigen::Vector3d& view, Eigen::Vector3d& up) {
   const Eigen::MatrixX3d X = tessellate(model.mean, 2).mesh.vertices;
   const Eigen::Vector3d c = X.colwise().mean().transpose();
@@ -552,8 +553,11 @@ void meanView(const ShapeModel& model, Eigen::Vector3d& view, Eigen::Vector3d& u
     v.cwiseAbs().maxCoeff(&big);
     if (v[big] > 0) v = -v;
   };
+  Eigen::Vector3d middle = eig.eigenvectors().col(1);
   fixSign(view);
+  fixSign(middle);
   fixSign(up);
+  view = (view + 0.6 * middle).normalized();
   up = -up;
 }
 
@@ -722,8 +726,8 @@ std::vector<std::string> writeShapeReport(const std::string& dir, const ShapeMod
       const double range = symmetricRange(modeNormal[static_cast<std::size_t>(j)]);
       ro.lo = -range;
       ro.hi = range;
-      ro.title = "mode " + std::to_string(j + 1) + " (+1 SD): normal displacement";
-      ro.legendLabel = "mm";
+      ro.title = "mode " + std::to_string(j + 1) + " (+1 SD)";
+      ro.legendLabel = "normal (mm)";
       pictures.push_back({"mean_mode" + std::to_string(j + 1) + ".png",
                           renderDistanceMap(meanMesh.vertices, meanF, modeNormal[static_cast<std::size_t>(j)], ro)});
     }

@@ -403,6 +403,14 @@ TEST(ShapeStatisticsPhantom, RecoversTheKnownModesMeanAndAlignment) {
   EXPECT_LT(worstAngle, 0.5);   // the random motions are up to 40 degrees
   EXPECT_LT(worstCentroid, 0.15);  // and up to 15 mm per axis
   EXPECT_LT(seconds, 10.0);
+
+  // The report of this cohort (for a look at the pictures; docs/shape_statistics.md).
+  const std::filesystem::path dir = std::filesystem::path(CARPUS_BINARY_DIR) / "test_output" / "shape_report_lunate";
+  std::filesystem::remove_all(dir);
+  ca::ShapeReportOptions ro;
+  ro.modesWritten = 2;
+  const std::vector<std::string> files = ca::writeShapeReport(dir.string(), model, pointers(c.fits), ro);
+  EXPECT_EQ(files.size(), 2u + 8u + 4u + 2u * kCohort + 2u + kCohort);
 }
 
 // ------------------------------------------------------------------------------------------------

@@ -94,7 +94,7 @@ struct ShapeReportOptions {
   int modesWritten = 3;        ///< modes written as surfaces/meshes at -2, +2 SD (at most the model's), >= 0
   /// PNG of the mean coloured by each written mode's +1 SD normal displacement
   /// (pictures/mean_mode<k>.png), and of each subject's map (pictures/<subject>.png, one common
-  /// symmetric colour range); all seen along the mean's axis of least spread.
+  /// symmetric colour range); all seen obliquely between the mean's axes of least and middle spread.
   bool pictures = true;
   int pictureWidth = 640, pictureHeight = 480;
 };
