@@ -35,13 +35,17 @@ if(TARGET carpus::analysis AND EXISTS ${PROJECT_SOURCE_DIR}/analysis/include/car
   carpus_add_fuzzer(fuzz_scene fuzz_scene.cpp LINKS carpus::analysis)
 endif()
 
+if(TARGET carpus::cohort)
+  carpus_add_fuzzer(fuzz_cohort fuzz_cohort.cpp LINKS carpus::cohort)
+endif()
+
 # The command line: every apps/*.cpp but main.cpp (the commands register themselves statically).
 file(GLOB cli_sources ${PROJECT_SOURCE_DIR}/apps/*.cpp)
 list(FILTER cli_sources EXCLUDE REGEX "/main\\.cpp$")
 if(cli_sources)
   find_package(CLI11 CONFIG REQUIRED)
   set(cli_links carpus::surface CLI11::CLI11 nlohmann_json::nlohmann_json)
-  foreach(layer fit kinematics analysis)
+  foreach(layer fit kinematics analysis cohort)
     if(TARGET carpus::${layer})
       list(APPEND cli_links carpus::${layer})
     endif()

@@ -39,6 +39,17 @@ if(TARGET carpus::analysis)
   list(APPEND sources src/analysis.cpp)
   list(APPEND links carpus::analysis)
 endif()
+if(TARGET carpus::cohort)
+  list(APPEND sources src/cohort.cpp)
+  list(APPEND links carpus::cohort)
+  # The Dask runner is Python (src/cohort_dask.py), embedded in the module as a string and executed
+  # into carpus.cohort at import.
+  file(READ ${CMAKE_CURRENT_SOURCE_DIR}/src/cohort_dask.py CARPUS_COHORT_DASK_SOURCE)
+  file(CONFIGURE OUTPUT ${CMAKE_CURRENT_BINARY_DIR}/generated/cohort_dask_source.h
+    CONTENT "// Generated from python/src/cohort_dask.py by python/CMakeLists.txt; do not edit.\n#pragma once\nstatic const char* const kCohortDaskSource = R\"carpus_py(@CARPUS_COHORT_DASK_SOURCE@)carpus_py\";\n"
+    @ONLY)
+  set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/cohort_dask.py)
+endif()
 # NO_EXTRAS: no LTO / strip (quicker builds on shared machines); symbols stay hidden.
 pybind11_add_module(carpus_python MODULE NO_EXTRAS ${sources})
 set_target_properties(carpus_python PROPERTIES OUTPUT_NAME carpus
@@ -47,7 +58,9 @@ target_link_libraries(carpus_python PRIVATE ${links})
 target_compile_definitions(carpus_python PRIVATE CARPUS_VERSION="${PROJECT_VERSION}"
   $<$<TARGET_EXISTS:carpus::kinematics>:CARPUS_PYTHON_KINEMATICS=1>
   $<$<TARGET_EXISTS:carpus::fit>:CARPUS_PYTHON_FIT=1>
-  $<$<TARGET_EXISTS:carpus::analysis>:CARPUS_PYTHON_ANALYSIS=1>)
+  $<$<TARGET_EXISTS:carpus::analysis>:CARPUS_PYTHON_ANALYSIS=1>
+  $<$<TARGET_EXISTS:carpus::cohort>:CARPUS_PYTHON_COHORT=1>)
+target_include_directories(carpus_python PRIVATE ${CMAKE_CURRENT_BINARY_DIR}/generated)
 target_compile_options(carpus_python PRIVATE -Wall -Wextra -Wpedantic)
 
 # Install next to the other site packages of the prefix: lib/pythonX.Y/dist-packages on Debian

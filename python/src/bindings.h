@@ -66,5 +66,6 @@ void bindKinematics(py::module_& m);
 void bindRegistration(py::module_& m);
 void bindFit(py::module_& m);
 void bindAnalysis(py::module_& m);
+void bindCohort(py::module_& m);
 
 }  // namespace carpus::python

@@ -226,4 +226,13 @@ PYBIND11_MODULE(carpus, m) {
   bindAnalysis(analysis);
   py::module_::import("sys").attr("modules")["carpus.analysis"] = analysis;
 #endif
+#ifdef CARPUS_PYTHON_COHORT
+  py::module_ cohort = m.def_submodule(
+      "cohort",
+      "Cohorts of many subjects: cohort files, one subject as the unit of work (run_subject), the cohort\n"
+      "tables and shape statistics (summarize_cohort), the one-machine run (run_cohort, as `carpus cohort`)\n"
+      "and the same on Dask distributed (run_dask). See docs/cohort.md.");
+  py::module_::import("sys").attr("modules")["carpus.cohort"] = cohort;
+  bindCohort(cohort);
+#endif
 }

@@ -1,4 +1,4 @@
-"""help() text on every function, class, method and property of carpus.fit, carpus.analysis and the
+"""help() text on every function, class, method and property of carpus.fit, carpus.analysis, carpus.cohort and the
 registration part of carpus.kinematics (pybind11's signature line alone does not count)."""
 import inspect
 import re
@@ -6,7 +6,7 @@ import re
 import pytest
 
 import carpus
-from carpus import analysis, fit
+from carpus import analysis, cohort, fit
 from carpus import kinematics as kin
 
 REGISTRATION = ["register_surface", "RegistrationResult", "RegistrationReference"]
@@ -31,8 +31,8 @@ def public_members(module, names=None):
         yield name, getattr(module, name)
 
 
-@pytest.mark.parametrize("module, names", [(fit, None), (analysis, None), (kin, REGISTRATION)],
-                         ids=["fit", "analysis", "registration"])
+@pytest.mark.parametrize("module, names", [(fit, None), (analysis, None), (kin, REGISTRATION), (cohort, None)],
+                         ids=["fit", "analysis", "registration", "cohort"])
 def test_every_member_is_documented(module, names):
     missing = []
     for name, obj in public_members(module, names):
