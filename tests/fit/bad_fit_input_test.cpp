@@ -11,26 +11,17 @@
 #include <string>
 
 #include "carpus/fit/fit.h"
+#include "test_util.h"
 #include "surface/test_shapes.h"
 
 using namespace carpus;
 using carpus::fit::FitOptions;
 using carpus::fit::fitSurface;
 
+using carpus::test::errorOf;
+
 namespace {
 
-template <typename F>
-std::string errorOf(F&& f) {
-  try {
-    f();
-  } catch (const InvalidInput& e) {
-    return e.what();
-  } catch (const std::exception& e) {
-    ADD_FAILURE() << "not an InvalidInput: " << e.what();
-    return std::string("(other exception) ") + e.what();
-  }
-  return "";
-}
 
 /// n points on an ellipsoid with semi-axes (12, 9, 7) * scale mm, centred at (3, -2, 5) * scale.
 Eigen::MatrixX3d ellipsoidPoints(int n, double scale, unsigned seed = 7) {

@@ -14,24 +14,16 @@
 
 #include "carpus/kinematics/pose_io.h"
 #include "carpus/surface/error.h"
+#include "test_util.h"
 
 namespace fs = std::filesystem;
 namespace ck = carpus::kinematics;
 
+using carpus::test::errorOf;
+using carpus::test::readText;
+
 namespace {
 
-template <typename F>
-std::string errorOf(F&& f) {
-  try {
-    f();
-  } catch (const carpus::InvalidInput& e) {
-    return e.what();
-  } catch (const std::exception& e) {
-    ADD_FAILURE() << "not an InvalidInput: " << e.what();
-    return std::string("(other exception) ") + e.what();
-  }
-  return "";
-}
 
 std::string json(const std::string& matrix) {
   return R"({"format": "carpus-poses", "version": 1, "units": "mm", "reference": "neutral", "poses": {"lun": {"p1": )" +
@@ -62,12 +54,6 @@ std::string repeat(const std::string& s, int n) {
 }
 const std::string kBlock = "1 0 0\n0 1 0\n0 0 1\n0 0 0\n";
 
-std::string readText(const fs::path& p) {
-  std::ifstream in(p, std::ios::binary);
-  std::ostringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
 
 }  // namespace
 

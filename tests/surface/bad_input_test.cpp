@@ -27,11 +27,15 @@
 #include "carpus/surface/point_cloud_io.h"
 #include "carpus/surface/polyhedron.h"
 #include "carpus/surface/surface_io.h"
+#include "test_util.h"
 #include "surface/test_shapes.h"
 
 namespace fs = std::filesystem;
 using namespace carpus;
 using ::testing::HasSubstr;
+
+using carpus::test::errorOf;
+using carpus::test::readText;
 
 namespace {
 
@@ -41,19 +45,6 @@ struct Case {
   const char* message;  ///< expected InvalidInput message, "" = read without error
 };
 
-/// The message of the InvalidInput thrown by `f`, or "" when it returns. Any other exception fails.
-template <typename F>
-std::string errorOf(F&& f) {
-  try {
-    f();
-  } catch (const InvalidInput& e) {
-    return e.what();
-  } catch (const std::exception& e) {
-    ADD_FAILURE() << "not an InvalidInput: " << e.what();
-    return std::string("(other exception) ") + e.what();
-  }
-  return "";
-}
 
 std::string le32(std::uint32_t v) { return std::string(reinterpret_cast<const char*>(&v), 4); }
 std::string lef(std::initializer_list<float> vs) {
@@ -292,12 +283,6 @@ void expectFiniteEverywhere(const ManifoldSurface& S, const std::string& what) {
       }
 }
 
-std::string readText(const fs::path& p) {
-  std::ifstream in(p, std::ios::binary);
-  std::ostringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
 
 /// Inputs the fuzzers found (fuzz/regressions/<kind>/), each one file.
 std::vector<fs::path> regressionInputs(const std::string& kind) {

@@ -24,6 +24,7 @@
 #include "carpus/surface/atomic_file.h"
 #include "carpus/surface/error.h"
 #include "carpus/surface/mesh_io.h"
+#include "test_util.h"
 
 #ifdef CARPUS_HAVE_OPENMESH  // OpenMesh 9 as an independent reader of OBJ, OFF, PLY and STL
 #include <OpenMesh/Core/IO/MeshIO.hh>
@@ -33,54 +34,20 @@
 namespace fs = std::filesystem;
 using carpus::PolygonMesh;
 
-namespace {
+/// The InvalidInput message of f (a test failure when nothing is thrown).
+template <typename F>
+std::string errorOf(F&& f) {
+  return carpus::test::requiredErrorOf(std::forward<F>(f));
+}
 
-/// A fresh folder under the system temp dir, removed with its content at the end of the test.
-class TempDir {
- public:
-  TempDir() {
-    static std::atomic<int> counter{0};
-    path_ = fs::temp_directory_path() /
-            ("carpus_mesh_io_test_" + std::to_string(::getpid()) + "_" + std::to_string(counter++));
-    fs::remove_all(path_);
-    fs::create_directories(path_);
-  }
-  ~TempDir() {
-    std::error_code ec;
-    fs::permissions(path_, fs::perms::owner_all, fs::perm_options::add, ec);
-    fs::remove_all(path_, ec);
-  }
-  std::string file(const std::string& name) const { return (path_ / name).string(); }
-  std::string write(const std::string& name, const std::string& content) const {
-    const std::string p = file(name);
-    std::ofstream(p, std::ios::binary) << content;
-    return p;
-  }
-  std::vector<std::string> entries() const {
-    std::vector<std::string> r;
-    for (const auto& e : fs::directory_iterator(path_)) r.push_back(e.path().filename().string());
-    std::sort(r.begin(), r.end());
-    return r;
-  }
-  const fs::path& path() const { return path_; }
-
- private:
-  fs::path path_;
+/// A fresh folder per test (removed at the end).
+struct TempDir : carpus::test::TempDir {
+  TempDir() : carpus::test::TempDir("carpus_mesh_io_test") {}
 };
 
-/// Message of the InvalidInput thrown by f (test failure when nothing or something else is thrown).
-std::string errorOf(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const carpus::InvalidInput& e) {
-    return e.what();
-  } catch (const std::exception& e) {
-    ADD_FAILURE() << "expected InvalidInput, got another exception: " << e.what();
-    return "";
-  }
-  ADD_FAILURE() << "expected InvalidInput, nothing was thrown";
-  return "";
-}
+namespace {
+
+
 
 #define EXPECT_HAS(text, part) EXPECT_NE(std::string(text).find(part), std::string::npos) << "message: " << (text)
 

@@ -13,52 +13,18 @@
 #include "carpus/surface/error.h"
 #include "carpus/surface/mesh_io.h"
 #include "carpus/surface/point_cloud_io.h"
+#include "test_util.h"
 
 namespace fs = std::filesystem;
 
 namespace {
 
-class CloudDir {
- public:
-  CloudDir() {
-    static std::atomic<int> counter{0};
-    path_ = fs::temp_directory_path() /
-            ("carpus_point_cloud_io_test_" + std::to_string(::getpid()) + "_" + std::to_string(counter++));
-    fs::remove_all(path_);
-    fs::create_directories(path_);
-  }
-  ~CloudDir() {
-    std::error_code ec;
-    fs::remove_all(path_, ec);
-  }
-  std::string file(const std::string& name) const { return (path_ / name).string(); }
-  std::string write(const std::string& name, const std::string& content) const {
-    const std::string p = file(name);
-    std::ofstream(p, std::ios::binary) << content;
-    return p;
-  }
-  std::size_t count() const {
-    std::size_t n = 0;
-    for ([[maybe_unused]] const auto& e : fs::directory_iterator(path_)) ++n;
-    return n;
-  }
-
- private:
-  fs::path path_;
+/// A fresh folder per test (removed at the end).
+struct CloudDir : carpus::test::TempDir {
+  CloudDir() : carpus::test::TempDir("carpus_point_cloud_io_test") {}
 };
 
-std::string cloudError(const std::function<void()>& f) {
-  try {
-    f();
-  } catch (const carpus::InvalidInput& e) {
-    return e.what();
-  } catch (const std::exception& e) {
-    ADD_FAILURE() << "expected InvalidInput, got: " << e.what();
-    return "";
-  }
-  ADD_FAILURE() << "expected InvalidInput, nothing was thrown";
-  return "";
-}
+std::string cloudError(const std::function<void()>& f) { return carpus::test::requiredErrorOf(f); }
 
 std::string parseCloudError(const std::string& content, const std::string& name) {
   return cloudError([&] { carpus::parsePointCloudText(content, name); });
