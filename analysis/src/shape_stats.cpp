@@ -222,9 +222,18 @@ BoneOptions boneOptions(int resolution) {
   return o;
 }
 
+// Distance map of the aligned subject's samples to the mean. Every sample p has its corresponding
+// point (same quad, s, t) on the mean, so |subject(p) - mean(p)| bounds its distance: the largest
+// bound (padded) is a cut-off that prunes the search and never cuts off a sample.
 DistanceMap mapAgainst(const Bone& subjectBone, const Bone& meanBone, int threads) {
   DistanceMapOptions o;
-  o.maxDistance = std::numeric_limits<double>::infinity();
+  const ManifoldSurface& mean = *meanBone.surface();
+  const Eigen::MatrixX3d& samples = subjectBone.samples();
+  const std::vector<SurfacePoint>& sites = subjectBone.sampleSites();
+  double bound = 0;
+  for (std::size_t k = 0; k < sites.size(); ++k)
+    bound = std::max(bound, (samples.row(static_cast<Eigen::Index>(k)).transpose() - mean.position(sites[k])).norm());
+  o.maxDistance = 1.01 * bound + 1e-6;
   o.threads = threads;
   return distanceMap(PosedBone{&subjectBone, RigidTransform::identity()},
                      {PosedBone{&meanBone, RigidTransform::identity()}}, o);

@@ -409,7 +409,12 @@ TEST(ShapeStatisticsPhantom, RecoversTheKnownModesMeanAndAlignment) {
   std::filesystem::remove_all(dir);
   ca::ShapeReportOptions ro;
   ro.modesWritten = 2;
+  ro.pictureWidth = 320;
+  ro.pictureHeight = 240;
+  const auto reportStart = std::chrono::steady_clock::now();
   const std::vector<std::string> files = ca::writeShapeReport(dir.string(), model, pointers(c.fits), ro);
+  std::printf("  report: %zu files in %.2f s\n", files.size(),
+              std::chrono::duration<double>(std::chrono::steady_clock::now() - reportStart).count());
   EXPECT_EQ(files.size(), 2u + 8u + 4u + 2u * kCohort + 2u + kCohort);
 }
 
