@@ -7,13 +7,17 @@
 #include <benchmark/benchmark.h>
 #include <tbb/parallel_for.h>
 
+#include <cstdlib>
+#include <filesystem>
 #include <memory>
 #include <optional>
+#include <string>
 
 #include "carpus/analysis/batch.h"
 #include "carpus/fit/fit.h"
 #include "carpus/fit/wrist_phantom.h"
 #include "carpus/surface/polyhedron.h"
+#include "carpus/surface/surface_io.h"
 
 using namespace carpus;
 namespace ca = carpus::analysis;
@@ -33,6 +37,14 @@ ca::Scene wristScene(bool smooth) {
   std::vector<std::optional<ca::Bone>> bones(static_cast<std::size_t>(nb));
   tbb::parallel_for(0, nb, [&](int b) {
     if (smooth) {
+      // CARPUS_BENCH_CACHE=DIR: read the fitted bones from DIR/<bone>.surface when present, else
+      // fit and write them there (repeated runs skip the fits; the timed stage is the same).
+      const char* cache = std::getenv("CARPUS_BENCH_CACHE");
+      const std::string cached = cache ? std::string(cache) + "/" + w.bones[b].name + ".surface" : std::string();
+      if (cache && std::filesystem::exists(cached)) {
+        bones[b] = ca::Bone::fromSurface(w.bones[b].name, readSurface(cached));
+        return;
+      }
       fit::CtOptions o;
       o.contourSpacing = 0.3;
       o.noiseSigma = 0.02;
@@ -40,6 +52,7 @@ ca::Scene wristScene(bool smooth) {
       fit::FitOptions fo;
       fo.threads = 1;
       const auto f = fit::fitSurface(scan.points, Polyhedron::fromMesh(fit::phantomGenerator(w.bones[b].shape), "g"), fo);
+      if (cache) writeSurface(cached, f.surface);
       bones[b] = ca::Bone::fromSurface(w.bones[b].name, f.surface);
     } else {
       bones[b] = ca::Bone::fromMesh(w.bones[b].name, fit::wristTruthMesh(w, b, 0, 0.5));

@@ -78,6 +78,7 @@ SceneAnalysis analyzeScene(const Scene& scene, const AnalysisOptions& options) {
     o.maxDistance = scene.maxDistance;
     o.alongNormal = scene.alongNormal;
     o.threads = 1;
+    o.warmStarts = options.warmStarts;
     auto map = std::make_shared<DistanceMap>(distanceMap(A, {B}, o));
     PairResult& r = out.results[task];
     r.position = p;

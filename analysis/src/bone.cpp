@@ -52,6 +52,46 @@ struct Bone::Impl {
   }
   Eigen::MatrixX3d samples, normals;
   Eigen::MatrixX3i triangles;
+  std::vector<int> order, parent;  // warm-start traversal of the samples (see sampleOrder())
+  void buildTraversal() {
+    const int n = static_cast<int>(samples.rows());
+    // Adjacency (CSR) from the triangles' edges.
+    std::vector<int> count(static_cast<std::size_t>(n) + 1, 0);
+    for (Eigen::Index f = 0; f < triangles.rows(); ++f)
+      for (int k = 0; k < 3; ++k) {
+        ++count[static_cast<std::size_t>(triangles(f, k)) + 1];
+        ++count[static_cast<std::size_t>(triangles(f, (k + 1) % 3)) + 1];
+      }
+    for (int i = 0; i < n; ++i) count[i + 1] += count[i];
+    std::vector<int> adj(static_cast<std::size_t>(count[n])), fill(count.begin(), count.end() - 1);
+    for (Eigen::Index f = 0; f < triangles.rows(); ++f)
+      for (int k = 0; k < 3; ++k) {
+        const int a = triangles(f, k), b = triangles(f, (k + 1) % 3);
+        adj[fill[a]++] = b;
+        adj[fill[b]++] = a;
+      }
+    // Breadth-first from each unvisited sample in index order.
+    order.clear();
+    order.reserve(static_cast<std::size_t>(n));
+    parent.assign(static_cast<std::size_t>(n), -1);
+    std::vector<char> seen(static_cast<std::size_t>(n), 0);
+    for (int r = 0; r < n; ++r) {
+      if (seen[r]) continue;
+      seen[r] = 1;
+      std::size_t head = order.size();
+      order.push_back(r);
+      while (head < order.size()) {
+        const int v = order[head++];
+        for (int e = count[v]; e < count[v + 1]; ++e) {
+          const int w = adj[e];
+          if (seen[w]) continue;
+          seen[w] = 1;
+          parent[w] = v;
+          order.push_back(w);
+        }
+      }
+    }
+  }
   std::vector<SurfacePoint> sites;
   Eigen::AlignedBox3d bounds;
   double tessError = 0;
@@ -136,6 +176,7 @@ Bone Bone::fromSurface(const std::string& name, const ManifoldSurface& surface, 
   impl->bounds.min().array() -= impl->tessError;
   impl->bounds.max().array() += impl->tessError;
   impl->buildGrid(*impl->cull, impl->cullError, kGridMargin, kGridStep);
+  impl->buildTraversal();
   return Bone(std::move(impl));
 }
 
@@ -149,6 +190,7 @@ Bone Bone::fromMesh(const std::string& name, const PolygonMesh& mesh) {
   impl->bounds = Eigen::AlignedBox3d(impl->samples.colwise().minCoeff().transpose(),
                                      impl->samples.colwise().maxCoeff().transpose());
   impl->buildGrid(*impl->mesh, 0.0, kGridMargin, kGridStep);
+  impl->buildTraversal();
   return Bone(std::move(impl));
 }
 
@@ -161,6 +203,8 @@ const std::vector<SurfacePoint>& Bone::sampleSites() const { return impl_->sites
 const Eigen::AlignedBox3d& Bone::bounds() const { return impl_->bounds; }
 const ManifoldSurface* Bone::surface() const { return impl_->surface ? &*impl_->surface : nullptr; }
 double Bone::tessellationError() const { return impl_->tessError; }
+const std::vector<int>& Bone::sampleOrder() const { return impl_->order; }
+const std::vector<int>& Bone::sampleParent() const { return impl_->parent; }
 
 std::optional<BoneFoot> Bone::closestPoint(const Eigen::Vector3d& x, double maxDistance) const {
   if (!x.allFinite()) CARPUS_THROW_INPUT("bone '", impl_->name, "': closest point of a non-finite point");
@@ -179,6 +223,27 @@ std::optional<BoneFoot> Bone::closestPoint(const Eigen::Vector3d& x, double maxD
   const ClosestPoint c = m.query->closestPoint(x);
   if (c.distance > maxDistance) return std::nullopt;
   return fromClosest(c);
+}
+
+std::optional<BoneFoot> Bone::closestPointSeeded(const Eigen::Vector3d& x, double maxDistance, const BoneFoot& seed,
+                                                 BoneFoot* exact) const {
+  const Impl& m = *impl_;
+  if (exact) exact->distance = std::numeric_limits<double>::infinity();
+  if (!m.surface || !seed.site.valid()) {
+    auto f = closestPoint(x, maxDistance);
+    if (exact && f) *exact = *f;
+    return f;
+  }
+  if (!x.allFinite()) CARPUS_THROW_INPUT("bone '", m.name, "': closest point of a non-finite point");
+  if (std::isfinite(maxDistance)) {
+    if (m.lowerBound(x) > maxDistance) return std::nullopt;
+    if (m.bounds.exteriorDistance(x) > maxDistance) return std::nullopt;
+    if (!m.cull->anyWithin(x, maxDistance + m.cullError)) return std::nullopt;
+  }
+  const BoneFoot f = fromClosest(m.query->closestPointSeeded(x, seed.site));
+  if (exact) *exact = f;
+  if (f.distance > maxDistance) return std::nullopt;
+  return f;
 }
 
 BoneFoot Bone::closestPointFrom(const Eigen::Vector3d& x, const BoneFoot& seed) const {

@@ -19,12 +19,12 @@ constexpr double kInf = std::numeric_limits<double>::infinity();
 
 template <class F>
 void parallelRange(int n, int threads, F&& body) {
-  if (threads == 1 || n < 256) {
+  if (threads == 1 || n < 2) {
     body(0, n);
     return;
   }
   auto run = [&] {
-    tbb::parallel_for(tbb::blocked_range<int>(0, n, 128),
+    tbb::parallel_for(tbb::blocked_range<int>(0, n, 1),
                       [&](const tbb::blocked_range<int>& r) { body(r.begin(), r.end()); });
   };
   if (threads <= 0) {
@@ -106,18 +106,58 @@ DistanceMap distanceMap(const PosedBone& A, const std::vector<PosedBone>& others
     active[j] = gap <= options.maxDistance;
   }
 
-  parallelRange(n, options.threads, [&](int begin, int end) {
-    for (int i = begin; i < end; ++i) {
+  // Samples are visited along A's sample traversal (Bone::sampleOrder, every sample after a
+  // neighbour) in fixed chunks, so each exact query on bone j is warm-started from the foot of the
+  // neighbour's query (a tight, still certified global search: Bone::closestPointSeeded), and a
+  // neighbour's exact distance d_p bounds this one from below by d_p - |x - x_p| (distance is
+  // 1-Lipschitz): beyond the cut-off, no query at all. Chunks do not depend on the thread count, and
+  // neither does any answer.
+  const bool warmStarts = options.warmStarts;
+  if (warmStarts) m.closestSites.assign(static_cast<std::size_t>(n), SurfacePoint{});
+  const std::vector<int>& order = a.sampleOrder();
+  const std::vector<int>& parent = a.sampleParent();
+  std::vector<int> rank(static_cast<std::size_t>(n));
+  for (int k = 0; k < n; ++k) rank[static_cast<std::size_t>(order[static_cast<std::size_t>(k)])] = k;
+  struct Seed {
+    SurfacePoint site;    // foot on bone j of this sample's query (or the seed it inherited)
+    double lower = 0;     // lower bound of the distance to bone j (the exact one when computed)
+  };
+  std::vector<Seed> seeds(static_cast<std::size_t>(n) * nb);
+  constexpr int kChunk = 1024;
+  const int nChunks = (n + kChunk - 1) / kChunk;
+  parallelRange(nChunks, options.threads, [&](int c0, int c1) {
+    for (int k = c0 * kChunk; k < std::min(n, c1 * kChunk); ++k) {
+      const int i = order[static_cast<std::size_t>(k)];
+      const int p = parent[static_cast<std::size_t>(i)];
+      const bool warm = warmStarts && p >= 0 && rank[static_cast<std::size_t>(p)] >= (k / kChunk) * kChunk;
       const Eigen::Vector3d x = m.points.row(i).transpose();
+      const double h = warm ? (x - m.points.row(p).transpose()).norm() : 0.0;
       double best = kInf;
       for (std::size_t j = 0; j < nb; ++j) {
         if (!active[j]) continue;
-        const auto foot = others[j].bone->closestPoint(toBone[j].apply(x), options.maxDistance);
+        Seed& sd = seeds[static_cast<std::size_t>(i) * nb + j];
+        BoneFoot seed;
+        if (warm) {
+          const Seed& ps = seeds[static_cast<std::size_t>(p) * nb + j];
+          seed.site = ps.site;
+          sd.site = ps.site;
+          sd.lower = ps.lower - h;
+          if (sd.lower > options.maxDistance) continue;  // proven far, no query
+        }
+        BoneFoot exact;
+        const auto foot = others[j].bone->closestPointSeeded(toBone[j].apply(x), options.maxDistance, seed, &exact);
+        if (std::isfinite(exact.distance)) {
+          sd.site = exact.site;
+          sd.lower = exact.distance;
+        } else {
+          sd.lower = options.maxDistance;  // rejected by a bound: farther than the cut-off
+        }
         if (!foot || !(foot->signedDistance < best)) continue;
         best = foot->signedDistance;
         m.distance[i] = best;
         m.nearest[i] = static_cast<int>(j);
         m.closest.row(i) = others[j].pose.apply(foot->position).transpose();
+        if (warmStarts) m.closestSites[static_cast<std::size_t>(i)] = foot->site;
       }
       if (options.alongNormal) {
         const Eigen::Vector3d nrm = m.normals.row(i).transpose();
@@ -216,9 +256,23 @@ ClosestPair closestPair(const PosedBone& A, const PosedBone& B, const DistanceMa
   std::optional<BoneFoot> fa, fb;
   for (int it = 1; it <= 500; ++it) {
     out.iterations = it;
-    fa = it == 1 ? A.bone->closestPoint(toA.apply(pB)) : A.bone->closestPointFrom(toA.apply(pB), *fa);
+    // The first global projections are warm-started from the best sample's site on A and its
+    // foot on B (the certified global answer all the same).
+    if (it == 1) {
+      BoneFoot seedA;
+      if (A.bone->isSmooth() && !map.closestSites.empty()) seedA.site = A.bone->sampleSites()[static_cast<std::size_t>(i)];
+      fa = A.bone->closestPointSeeded(toA.apply(pB), kInf, seedA);
+    } else {
+      fa = A.bone->closestPointFrom(toA.apply(pB), *fa);
+    }
     const Eigen::Vector3d nA = A.pose.apply(fa->position);
-    fb = it == 1 ? B.bone->closestPoint(toB.apply(nA)) : B.bone->closestPointFrom(toB.apply(nA), *fb);
+    if (it == 1) {
+      BoneFoot seedB;
+      if (static_cast<std::size_t>(i) < map.closestSites.size()) seedB.site = map.closestSites[static_cast<std::size_t>(i)];
+      fb = B.bone->closestPointSeeded(toB.apply(nA), kInf, seedB);
+    } else {
+      fb = B.bone->closestPointFrom(toB.apply(nA), *fb);
+    }
     const Eigen::Vector3d nB = B.pose.apply(fb->position);
     const double nd = (nA - nB).norm();
     if (fb->signedDistance < 0) break;  // the projection walked into B: keep the sample answer
@@ -272,7 +326,13 @@ struct ContactField::Impl {
       seed.site = a.sampleSites()[static_cast<std::size_t>(i)];
       p = A.pose.apply(a.closestPointFrom(toA.apply(p), seed).position);
     }
-    const auto f = B.bone->closestPoint(toB.apply(p), farValue);
+    // Warm start on B from the foot of the edge's first endpoint (same global answer).
+    BoneFoot seedB;
+    if (!map->closestSites.empty()) {
+      seedB.site = map->closestSites[static_cast<std::size_t>(i)];
+      if (!seedB.site.valid()) seedB.site = map->closestSites[static_cast<std::size_t>(j)];
+    }
+    const auto f = B.bone->closestPointSeeded(toB.apply(p), farValue, seedB);
     const double d = f ? f->signedDistance : farValue;
     midpoints.emplace(key, d);
     return d;

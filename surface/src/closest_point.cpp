@@ -417,7 +417,11 @@ struct SurfaceQuery::Impl {
 
   // Global query; `upper` bounds the smooth distance from above (inf if unknown), e.g. the distance
   // to the previous query's foot point.
-  ClosestPoint query(const Eigen::Vector3d& x, double upper, std::vector<Candidate>& cands) const {
+  // `warm`: a region already refined (e.g. from a neighbouring query's foot): its distance bounds
+  // d* from above (upper <= its distance), it is the best so far, and candidates whose tessellation
+  // foot lies near its foot are not refined again. The answer is the same global one as without it.
+  ClosestPoint query(const Eigen::Vector3d& x, double upper, std::vector<Candidate>& cands,
+                     const Refined* warm = nullptr) const {
     PointQueryState st;
     st.x = x - centre;
     st.triVerts = triVerts.data();
@@ -461,6 +465,14 @@ struct SurfaceQuery::Impl {
     int nDone = 0;
     const double merge2 = 4.0 * cellSize * cellSize;
     int refined = 0;
+    // The warm region is the best so far (a tight bound: candidates that cannot beat it are not
+    // refined). It does not stand for any candidate's region: the candidates that could be closer
+    // are refined exactly as in the cold search, so the answer is the cold one, or the warm one when
+    // that is closer.
+    if (warm) {
+      best = *warm;
+      bestDistance = std::sqrt(warm->distance2);
+    }
     for (const Candidate& c : cands) {
       if (c.distance - padST[c.triangle] >= bestDistance) continue;
       const double* t = &triVerts[9 * static_cast<std::size_t>(c.triangle)];
@@ -640,6 +652,16 @@ ClosestPoint SurfaceQuery::closestPoint(const Eigen::Vector3d& x) const {
   requireIndex(impl_->scene);
   std::vector<Candidate> cands;
   return impl_->query(x, std::numeric_limits<double>::infinity(), cands);
+}
+
+ClosestPoint SurfaceQuery::closestPointSeeded(const Eigen::Vector3d& x, const SurfacePoint& seed) const {
+  checkFinite(x, 0);
+  requireIndex(impl_->scene);
+  if (!seed.valid() || seed.quad >= impl_->surface.nQuads())
+    CARPUS_THROW_INPUT("closest point: invalid seed (quad ", seed.quad, ", s ", seed.s, ", t ", seed.t, ")");
+  const Refined warm = impl_->refine(x, seed);
+  std::vector<Candidate> cands;
+  return impl_->query(x, std::sqrt(warm.distance2), cands, &warm);
 }
 
 ClosestPoint SurfaceQuery::closestPointFrom(const Eigen::Vector3d& x, const SurfacePoint& seed) const {

@@ -18,6 +18,7 @@ namespace carpus::analysis {
 struct AnalysisOptions {
   int threads = 0;       ///< 0 = all cores
   bool keepMaps = true;  ///< keep every distance map in the result (needed for meshes and pictures)
+  bool warmStarts = true;  ///< DistanceMapOptions::warmStarts (false: the cold reference path, same answers)
   /// Called after each finished (position, pair) with (done, total); from worker threads, serialised.
   std::function<void(int, int)> progress;
 };

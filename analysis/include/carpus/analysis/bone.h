@@ -10,6 +10,7 @@
 #include <memory>
 #include <optional>
 #include <string>
+#include <vector>
 
 #include "carpus/surface/closest_point.h"
 #include "carpus/surface/manifold_surface.h"
@@ -63,6 +64,19 @@ class Bone {
   /// tessellation error, so nothing within maxDistance is missed). Throws InvalidInput for non-finite x.
   std::optional<BoneFoot> closestPoint(const Eigen::Vector3d& x,
                                        double maxDistance = std::numeric_limits<double>::infinity()) const;
+  /// As closestPoint (the same global answer, within maxDistance or std::nullopt), warm-started from
+  /// `seed`, e.g. the foot of a neighbouring sample: smooth bones refine the seed's region first and
+  /// use its distance as the culling radius of the certified global search
+  /// (SurfaceQuery::closestPointSeeded). An invalid seed site, or a mesh bone: closestPoint.
+  /// `exact`, when given, receives the exact distance whenever it was computed (also beyond
+  /// maxDistance), and +inf when the point was rejected by a bound.
+  std::optional<BoneFoot> closestPointSeeded(const Eigen::Vector3d& x, double maxDistance, const BoneFoot& seed,
+                                             BoneFoot* exact = nullptr) const;
+  /// A traversal of the sample graph (edges of triangles()) in which every sample but the first of
+  /// each connected component follows a neighbour: order[k] is the k-th sample, parent[i] the
+  /// neighbour it follows (-1 for the first). Depends only on the bone; used for warm starts.
+  const std::vector<int>& sampleOrder() const;
+  const std::vector<int>& sampleParent() const;
   /// Smooth bones: local refinement from a previous foot (no BVH), the global answer when the seed
   /// is near it; mesh bones: the global closest point.
   BoneFoot closestPointFrom(const Eigen::Vector3d& x, const BoneFoot& seed) const;

@@ -34,6 +34,9 @@ struct DistanceMapOptions {
   /// Also the distance along A's outward normal to the nearest bone (ray cast on the exact surface).
   bool alongNormal = false;
   int threads = 0;  ///< 0 = all cores; results do not depend on it
+  /// Warm starts along A's sample graph (and, through the map's closestSites, in the contact field
+  /// and the closest pair). false: every query cold, the reference path; the answers are the same.
+  bool warmStarts = true;
 };
 
 struct DistanceMap {
@@ -43,6 +46,10 @@ struct DistanceMap {
   Eigen::VectorXi nearest;     ///< index into `others` of the nearest bone, -1 when far
   Eigen::MatrixX3d closest;    ///< the closest point on that bone, world frame (the sample itself when far)
   Eigen::VectorXd normalDistance;  ///< with alongNormal: first hit along +normal (< 0: along -normal from inside); +inf none
+  /// Smooth nearest bones: (quad, s, t) of the closest point on it (invalid when far or a mesh bone);
+  /// warm starts of later queries near the same sample (contact field, closest pair). Empty when the
+  /// map was computed without warm starts.
+  std::vector<SurfacePoint> closestSites;
   int penetrating = 0;         ///< samples with distance < 0 (interpenetration)
   double maxDistance = 0;      ///< the cut-off used
 };
