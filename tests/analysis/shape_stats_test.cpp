@@ -495,7 +495,9 @@ TEST(ShapeStatistics, AllModesReconstructEverySubject) {
     }
     EXPECT_NEAR(model.scores.col(j).mean(), 0, 1e-12);
     EXPECT_NEAR(model.scores.col(j).squaredNorm() / (n - 1), 1, 1e-12);
-    if (j > 0) EXPECT_GE(model.variance[j - 1], model.variance[j]);
+    if (j > 0) {
+      EXPECT_GE(model.variance[j - 1], model.variance[j]);
+    }
   }
   EXPECT_NEAR(model.cumulative[n - 2], 1, 1e-12);
   EXPECT_NEAR(model.explained.sum(), 1, 1e-12);
