@@ -333,6 +333,7 @@ int runDemo(const DemoArgs& a) {
   makeFolder(dir);
   makeFolder(dir / "bones");
   makeFolder(dir / "scans");
+  beginOutputWrites(a.output, "summary.json");  // a folder without summary.json holds an unfinished run
   analysis::ReportOptions rep;
   rep.pictures = a.pictures;
   const auto files = analysis::writeReport(a.output, scene, result, rep);
@@ -387,7 +388,6 @@ int runDemo(const DemoArgs& a) {
   summary["timing"] = timing;
   summary["phantom"] = {{"bones", nb}, {"positions", np}, {"points", nPoints}, {"contour_spacing_mm", a.contourSpacing},
                         {"noise_mm", a.noise}, {"slice_spacing_mm", 1.0}};
-  writeFileAtomically((dir / "summary.json").string(), [&](std::ostream& os) { os << summary.dump(2) << '\n'; });
 
   // report.html: tables and pictures.
   std::ostringstream html;
@@ -437,6 +437,8 @@ int runDemo(const DemoArgs& a) {
   }
   html << "</body></html>\n";
   writeFileAtomically((dir / "report.html").string(), [&](std::ostream& os) { os << html.str(); });
+  // summary.json last: the completion marker (docs/reliability.md, "Outputs and interrupted runs").
+  writeFileAtomically((dir / "summary.json").string(), [&](std::ostream& os) { os << summary.dump(2) << '\n'; });
 
   // Short summary.
   double minGap = std::numeric_limits<double>::infinity(), maxArea = 0;
