@@ -9,7 +9,6 @@
 #include <cstdlib>
 #include <cstring>
 #include <filesystem>
-#include <regex>
 #include <vector>
 
 #include "carpus/surface/error.h"
@@ -84,19 +83,33 @@ void writeFileAtomically(const std::string& path, const std::function<void(std::
   file.commit();
 }
 
+namespace {
+/// The pid of a temporary file name "<name>.tmp.<pid>.<n>" (<name> not empty), or -1.
+long temporaryFilePid(const std::string& name) {
+  auto digitsBefore = [&](std::size_t end) {  // start of the digit run ending at `end` (exclusive)
+    std::size_t b = end;
+    while (b > 0 && name[b - 1] >= '0' && name[b - 1] <= '9') --b;
+    return b;
+  };
+  const std::size_t nStart = digitsBefore(name.size());
+  if (nStart == name.size() || nStart == 0 || name[nStart - 1] != '.') return -1;
+  const std::size_t pidEnd = nStart - 1, pidStart = digitsBefore(pidEnd);
+  if (pidStart == pidEnd || pidEnd - pidStart > 9) return -1;
+  static const std::string tag = ".tmp.";
+  if (pidStart < tag.size() + 1 || name.compare(pidStart - tag.size(), tag.size(), tag) != 0) return -1;
+  return std::strtol(name.substr(pidStart, pidEnd - pidStart).c_str(), nullptr, 10);
+}
+}  // namespace
+
 int removeStaleTemporaryFiles(const std::string& folder) {
   namespace fs = std::filesystem;
-  static const std::regex pattern(R"(.+\.tmp\.([0-9]+)\.[0-9]+)");
   std::error_code ec;
   if (!fs::is_directory(folder, ec)) return 0;
   std::vector<fs::path> stale;
   for (fs::recursive_directory_iterator it(folder, fs::directory_options::skip_permission_denied, ec), end;
        !ec && it != end; it.increment(ec)) {
     if (!it->is_regular_file(ec)) continue;
-    std::smatch m;
-    const std::string name = it->path().filename().string();
-    if (!std::regex_match(name, m, pattern)) continue;
-    const long pid = std::strtol(m[1].str().c_str(), nullptr, 10);
+    const long pid = temporaryFilePid(it->path().filename().string());
     // kill(pid, 0) fails with ESRCH when no such process exists (EPERM: it exists, not ours).
     if (pid > 0 && pid != static_cast<long>(::getpid()) && ::kill(static_cast<pid_t>(pid), 0) != 0 && errno == ESRCH)
       stale.push_back(it->path());

@@ -4,7 +4,6 @@
 // uninterrupted run. The kill is injected deterministically (CARPUS_FAULT_EXIT_AT_WRITE, atomic_file.h).
 #include <array>
 #include <cmath>
-#include <regex>
 
 #include "cli_run.h"
 
@@ -58,10 +57,9 @@ class InterruptedRun : public CliFolderTest {
       "pairs": [["a", "b"]], "thresholds_mm": [1, 2]})";
   }
   std::vector<std::string> temporaries(const std::string& folder) const {
-    static const std::regex pattern(R"(.+\.tmp\.[0-9]+\.[0-9]+)");
-    std::vector<std::string> found;
+    std::vector<std::string> found;  // names "<file>.tmp.<pid>.<n>" (atomic_file.h)
     for (const auto& e : fs::recursive_directory_iterator(dir_ / folder))
-      if (std::regex_match(e.path().filename().string(), pattern)) found.push_back(e.path().string());
+      if (e.path().filename().string().find(".tmp.") != std::string::npos) found.push_back(e.path().string());
     return found;
   }
 };

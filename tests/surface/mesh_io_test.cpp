@@ -1150,3 +1150,22 @@ TEST(AtomicFile, UncommittedFileIsRemovedAndErrorsNameThePath) {
              target + ": cannot replace the file");
   EXPECT_EQ(dir.entries(), std::vector<std::string>{"target.txt"});
 }
+
+TEST(AtomicFile, StaleTemporaryFilesOfDeadProcessesAreRemoved) {
+  TempDir dir;
+  fs::create_directories(dir.path() / "sub");
+  const std::string own = std::to_string(static_cast<long>(::getpid()));
+  // 999999999 is above any Linux pid_max, so no such process exists.
+  dir.write("a.ply.tmp.999999999.0", "x");
+  dir.write("sub/b.csv.tmp.999999999.7", "x");
+  dir.write("c.json.tmp." + own + ".3", "x");  // this (running) process: kept
+  dir.write("d.tmp.12x.1", "x");               // not the pattern
+  dir.write("e.tmp.999999999", "x");           // no counter
+  dir.write(".tmp.999999999.1", "x");          // no file name before .tmp
+  dir.write("f.txt", "x");
+  EXPECT_EQ(carpus::removeStaleTemporaryFiles(dir.path().string()), 2);
+  EXPECT_EQ(dir.entries(), (std::vector<std::string>{".tmp.999999999.1", "c.json.tmp." + own + ".3", "d.tmp.12x.1",
+                                                     "e.tmp.999999999", "f.txt", "sub"}));
+  EXPECT_TRUE(fs::is_empty(dir.path() / "sub"));
+  EXPECT_EQ(carpus::removeStaleTemporaryFiles((dir.path() / "absent").string()), 0);
+}
