@@ -487,26 +487,13 @@ struct SurfaceQuery::Impl {
           near = true;
           break;
         }
+      // A near candidate usually lies in the basin of a region already refined, but where the
+      // distance is nearly flat two minima can lie within the merge radius (seen on 32 of 46k
+      // joint-space samples, up to 0.024 mm): up to kMaxNearChecks near candidates whose triangle is
+      // closer than the best smooth answer are refined as regions of their own.
       if (near) {
-        // A near candidate usually lies in the basin of a region already refined, but where the
-        // distance is nearly flat two minima can lie within the merge radius (seen on 32 of 46k
-        // joint-space samples, up to 0.024 mm). A candidate whose triangle is closer than the best
-        // smooth answer is checked on the smooth surface: when the smooth point at its seed is
-        // closer too, its basin holds a closer foot, and it is refined as a region of its own.
         if (nearChecks >= kMaxNearChecks || !(c.distance < bestDistance)) continue;
         ++nearChecks;
-        const Refined r = refine(x, seedFromTriangle(c.triangle, c.bary));
-        ++refined;
-        if (nDone + 2 <= 2 * kMaxRegions) {
-          done[nDone++] = y;
-          done[nDone++] = r.position;
-        }
-        if (r.distance2 < best.distance2) {
-          best = r;
-          bestDistance = std::sqrt(r.distance2);
-        }
-        if (refined >= kMaxRegions) break;
-        continue;
       }
       const Refined r = refine(x, seedFromTriangle(c.triangle, c.bary));
       ++refined;
