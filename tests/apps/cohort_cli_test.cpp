@@ -1,64 +1,19 @@
 // `carpus phantom-cohort` and `carpus cohort` end to end: a small phantom cohort with one broken
 // subject (exit 4, the others done, the tables written), a rerun (finished subjects skipped, the
 // failed one retried), bad cohort input (exit 1 before any work) and wrong command lines (exit 2).
-#include <gtest/gtest.h>
-#include <sys/wait.h>
-#include <unistd.h>
-
-#include <nlohmann/json.hpp>
-
 #include <filesystem>
-#include <fstream>
-#include <sstream>
 #include <string>
 
+#include "cli_run.h"
+
 namespace fs = std::filesystem;
+using carpus::test::CliRun;
+using carpus::test::readText;
 using nlohmann::json;
 
 namespace {
 
-std::string readText(const fs::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::ostringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
-
-std::string quote(const std::string& s) {
-  std::string q = "'";
-  for (char c : s) q += (c == '\'') ? std::string("'\\''") : std::string(1, c);
-  return q + "'";
-}
-
-struct CliRun {
-  int code = -1;
-  std::string out, err;
-};
-
-class CohortCli : public ::testing::Test {
- protected:
-  void SetUp() override {
-    std::string pattern = (fs::temp_directory_path() / "carpus-cohort-cli-XXXXXX").string();
-    ASSERT_NE(::mkdtemp(pattern.data()), nullptr);
-    dir_ = pattern;
-  }
-  void TearDown() override {
-    std::error_code ec;
-    fs::remove_all(dir_, ec);
-  }
-  CliRun carpus(const std::string& args) const {
-    const std::string out = (dir_ / ".stdout").string(), err = (dir_ / ".stderr").string();
-    const std::string command = "cd " + quote(dir_.string()) + " && " + quote(CARPUS_CLI) + " " + args + " > " +
-                                quote(out) + " 2> " + quote(err);
-    const int status = std::system(command.c_str());
-    CliRun r;
-    r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-    r.out = readText(out);
-    r.err = readText(err);
-    return r;
-  }
-  fs::path dir_;
-};
+using CohortCli = carpus::test::CliFolderTest;
 
 TEST_F(CohortCli, PhantomCohortWithABrokenSubject) {
   CliRun r = carpus("phantom-cohort -o in --subjects 3 --bones lun,cap --positions neutral,flex20 --spacing-mm 0.5 "
