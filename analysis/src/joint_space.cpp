@@ -1,8 +1,5 @@
 #include "carpus/analysis/joint_space.h"
 
-#include <tbb/blocked_range.h>
-#include <tbb/parallel_for.h>
-#include <tbb/task_arena.h>
 
 #include <algorithm>
 #include <cmath>
@@ -10,6 +7,7 @@
 #include <unordered_map>
 
 #include "carpus/surface/error.h"
+#include "parallel_range.h"
 
 namespace carpus::analysis {
 
@@ -17,23 +15,7 @@ namespace {
 
 constexpr double kInf = std::numeric_limits<double>::infinity();
 
-template <class F>
-void parallelRange(int n, int threads, F&& body) {
-  if (threads == 1 || n < 2) {
-    body(0, n);
-    return;
-  }
-  auto run = [&] {
-    tbb::parallel_for(tbb::blocked_range<int>(0, n, 1),
-                      [&](const tbb::blocked_range<int>& r) { body(r.begin(), r.end()); });
-  };
-  if (threads <= 0) {
-    run();
-  } else {
-    tbb::task_arena arena(threads);
-    arena.execute(run);
-  }
-}
+using internal::parallelRange;
 
 // Clips triangle (p, values phi = d - threshold) to phi <= 0; adds area, first moment and the
 // integral of d over the clipped part.
@@ -125,7 +107,7 @@ DistanceMap distanceMap(const PosedBone& A, const std::vector<PosedBone>& others
   std::vector<Seed> seeds(static_cast<std::size_t>(n) * nb);
   constexpr int kChunk = 1024;
   const int nChunks = (n + kChunk - 1) / kChunk;
-  parallelRange(nChunks, options.threads, [&](int c0, int c1) {
+  parallelRange(nChunks, options.threads, 1, [&](int c0, int c1) {
     for (int k = c0 * kChunk; k < std::min(n, c1 * kChunk); ++k) {
       const int i = order[static_cast<std::size_t>(k)];
       const int p = parent[static_cast<std::size_t>(i)];

@@ -3,9 +3,6 @@
 // Method and conventions: docs/shape_statistics.md.
 #include "carpus/analysis/shape_stats.h"
 
-#include <tbb/blocked_range.h>
-#include <tbb/parallel_for.h>
-#include <tbb/task_arena.h>
 
 #include <Eigen/Eigenvalues>
 #include <Eigen/QR>
@@ -27,6 +24,7 @@
 #include "carpus/surface/mesh_io.h"
 #include "carpus/surface/surface_io.h"
 #include "carpus/surface/tessellation.h"
+#include "parallel_range.h"
 
 namespace carpus::analysis {
 
@@ -35,25 +33,7 @@ namespace {
 using Json = nlohmann::ordered_json;
 using RowSparse = Eigen::SparseMatrix<double, Eigen::RowMajor>;
 
-// Runs body(begin, end) over [0, n) on `threads` threads (0 = all). Each index is computed on its
-// own, so results never depend on the split.
-template <class F>
-void parallelRange(int n, int threads, int grain, F&& body) {
-  if (threads == 1 || n <= grain) {
-    body(0, n);
-    return;
-  }
-  auto run = [&] {
-    tbb::parallel_for(tbb::blocked_range<int>(0, n, static_cast<std::size_t>(grain)),
-                      [&](const tbb::blocked_range<int>& r) { body(r.begin(), r.end()); });
-  };
-  if (threads <= 0) {
-    run();
-  } else {
-    tbb::task_arena arena(threads);
-    arena.execute(run);
-  }
-}
+using internal::parallelRange;
 
 // x -> rotation * (scale * x) + translation.
 struct Similarity {
