@@ -2,48 +2,26 @@
 // 2 and bad input with 1, with one line "carpus: error: <message>" on stderr, nothing on stdout and
 // no output file (nor a temporary one) left behind. Runs the built tool (CARPUS_CLI) in a
 // temporary folder, as tests/apps/cli_test.cpp does.
-#include <gtest/gtest.h>
-#include <sys/wait.h>
-#include <unistd.h>
-
 #include <algorithm>
-#include <cstdlib>
 #include <filesystem>
 #include <fstream>
-#include <sstream>
 #include <string>
 #include <vector>
 
+#include "cli_run.h"
+
 namespace fs = std::filesystem;
+using carpus::test::CliRun;
+using carpus::test::readText;
 
 namespace {
 
 const std::string kGenerators = std::string(CARPUS_SOURCE_DIR) + "/data/generators/";
 
-std::string readText(const fs::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::ostringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
-
-std::string quote(const std::string& s) {
-  std::string q = "'";
-  for (char c : s) q += (c == '\'') ? std::string("'\\''") : std::string(1, c);
-  return q + "'";
-}
-
-struct CliRun {
-  int code = -1;
-  std::string out, err;
-};
-
-class BadCliInput : public ::testing::Test {
+class BadCliInput : public carpus::test::CliFolderTest {
  protected:
   void SetUp() override {
-    std::string pattern = (fs::temp_directory_path() / "carpus-bad-cli-XXXXXX").string();
-    ASSERT_NE(::mkdtemp(pattern.data()), nullptr);
-    dir_ = pattern;
+    CliFolderTest::SetUp();
     write("cube.obj", readText(kGenerators + "cube.obj"));
     write("nan.obj", "v 0 0 0\nv 1 nan 0\n");
     write("empty.obj", "");
@@ -56,29 +34,11 @@ class BadCliInput : public ::testing::Test {
     ASSERT_EQ(carpus("surface cube.obj -o cube.surface").code, 0);
     inputs_ = files();
   }
-  void TearDown() override {
-    std::error_code ec;
-    fs::remove_all(dir_, ec);
-  }
-
-  CliRun carpus(const std::string& args) const {
-    const std::string out = (dir_ / ".stdout").string(), err = (dir_ / ".stderr").string();
-    const std::string command = "cd " + quote(dir_.string()) + " && " + quote(CARPUS_CLI) + " " + args + " > " +
-                                quote(out) + " 2> " + quote(err);
-    const int status = std::system(command.c_str());
-    CliRun r;
-    r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-    r.out = readText(out);
-    r.err = readText(err);
-    fs::remove(out);
-    fs::remove(err);
-    return r;
-  }
-
   void write(const std::string& name, const std::string& content) const {
     std::ofstream(dir_ / name, std::ios::binary) << content;
   }
 
+  /// Everything in the folder, folders too, sorted (so a left-over folder counts as well).
   std::vector<std::string> files() const {
     std::vector<std::string> names;
     for (const auto& e : fs::recursive_directory_iterator(dir_))
@@ -98,7 +58,6 @@ class BadCliInput : public ::testing::Test {
     EXPECT_EQ(files(), inputs_);
   }
 
-  fs::path dir_;
   std::vector<std::string> inputs_;
 };
 
