@@ -2,9 +2,6 @@
 // temporary folder, parses its JSON and checks the numbers against counts computed here, directly
 // from the generator OBJ files; and checks that every kind of bad input gives a non-zero exit, one
 // line "carpus: error: ..." on stderr and no output file.
-#include <gtest/gtest.h>
-#include <sys/wait.h>
-#include <unistd.h>
 
 #include <Eigen/Geometry>
 #include <algorithm>
@@ -19,6 +16,8 @@
 #include <string>
 #include <vector>
 
+#include "cli_run.h"
+
 namespace fs = std::filesystem;
 using nlohmann::json;
 
@@ -26,18 +25,9 @@ namespace {
 
 const std::string kGenerators = std::string(CARPUS_SOURCE_DIR) + "/data/generators/";
 
-std::string readText(const fs::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::ostringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
+using carpus::test::readText;
 
-std::string quote(const std::string& s) {
-  std::string q = "'";
-  for (char c : s) q += (c == '\'') ? std::string("'\\''") : std::string(1, c);
-  return q + "'";
-}
+std::string quote(const std::string& s) { return carpus::test::shellQuote(s); }
 
 int countLines(const std::string& s) {
   int n = 0;
@@ -111,38 +101,10 @@ Refined refine(const MeshCounts& g, int levels) {
   return r;
 }
 
-struct CliRun {
-  int code = -1;
-  std::string out, err;
-};
+using carpus::test::CliRun;
 
-class CliTest : public ::testing::Test {
+class CliTest : public carpus::test::CliFolderTest {
  protected:
-  void SetUp() override {
-    std::string pattern = (fs::temp_directory_path() / "carpus-cli-test-XXXXXX").string();
-    ASSERT_NE(::mkdtemp(pattern.data()), nullptr);
-    dir_ = pattern;
-  }
-  void TearDown() override {
-    std::error_code ec;
-    fs::remove_all(dir_, ec);
-  }
-
-  // Runs `carpus <args>` in the temporary folder.
-  CliRun carpus(const std::string& args) const {
-    const std::string out = (dir_ / ".stdout").string(), err = (dir_ / ".stderr").string();
-    const std::string command = "cd " + quote(dir_.string()) + " && " + quote(CARPUS_CLI) + " " + args +
-                                " > " + quote(out) + " 2> " + quote(err);
-    const int status = std::system(command.c_str());
-    CliRun r;
-    r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-    r.out = readText(out);
-    r.err = readText(err);
-    fs::remove(out);
-    fs::remove(err);
-    return r;
-  }
-
   json carpusJson(const std::string& args) const {
     const CliRun r = carpus(args);
     EXPECT_EQ(r.code, 0) << "carpus " << args << "\nstderr: " << r.err;
@@ -164,19 +126,9 @@ class CliTest : public ::testing::Test {
     for (const std::string& m : mentions) EXPECT_NE(r.err.find(m), std::string::npos) << "'" << m << "' in " << r.err;
   }
 
-  // Files in the temporary folder (recursively), e.g. to check that nothing was left behind.
-  std::vector<std::string> files() const {
-    std::vector<std::string> names;
-    for (const auto& e : fs::recursive_directory_iterator(dir_))
-      if (e.is_regular_file()) names.push_back(fs::relative(e.path(), dir_).string());
-    return names;
-  }
-
   void writeFile(const std::string& name, const std::string& content) const {
     std::ofstream(dir_ / name, std::ios::binary) << content;
   }
-
-  fs::path dir_;
 };
 
 // surface -> tessellate -> inspect on one generator, with the counts checked against `g`.
