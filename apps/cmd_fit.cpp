@@ -14,7 +14,8 @@ namespace {
 struct FitArgs {
   std::string points, generator, output, report, scheme = "robust", k = "2";
   int levels = 3, refinement = 1, threads = 0;
-  bool quiet = false;
+  bool quiet = false, dense = false;
+  bool refinementGiven = false;
 };
 
 nlohmann::json levelJson(const fit::LevelReport& r) {
@@ -28,11 +29,11 @@ int runFit(const FitArgs& a) {
   if (!a.report.empty()) checkOutputPath(a.report);
   const Eigen::MatrixX3d X = readPointCloud(a.points);
   const Polyhedron G = readPolyhedron(a.generator);
-  fit::FitOptions o;
+  fit::FitOptions o = a.dense ? fit::denseScanOptions() : fit::FitOptions{};
   o.levels = a.levels;
   o.scheme = a.scheme == "seed" ? fit::Scheme::Seed : fit::Scheme::Robust;
   o.surface.k = parseContinuity(a.k);
-  o.surface.levels = a.refinement;
+  if (!a.dense || a.refinementGiven) o.surface.levels = a.refinement;
   o.threads = a.threads;
   if (!a.quiet) o.progress = [](const std::string& line) { std::cerr << "carpus fit: " << line << std::endl; };
   const fit::FitResult r = fitSurface(X, G, o);
@@ -81,10 +82,16 @@ CommandRunner setupFit(CLI::App& app) {
       ->check(CLI::Range(1, 4))
       ->capture_default_str();
   app.add_option("--threads", a->threads, "Threads (0 = all cores)")->check(CLI::Range(0, 1024));
+  app.add_flag("--dense", a->dense,
+               "Preset for one dense scan (mesh vertices, 10k-100k points): 2 refinement steps unless --refinement "
+               "is given, point-to-plane levels 1-2 on even subsamples, coarse levels stopped early (docs/fit.md)");
   app.add_flag("-q,--quiet", a->quiet, "No progress lines on stderr");
   app.footer("Prints one line of JSON with status, levels and final (iterations, seconds, mean_mm, rms_mm, "
              "p95_mm, max_mm, ci95_mm); a progress line per level goes to stderr.");
-  return [a] { return runFit(*a); };
+  return [a, &app] {
+    a->refinementGiven = app.count("--refinement") > 0;
+    return runFit(*a);
+  };
 }
 
 }  // namespace

@@ -5,6 +5,7 @@
 #include <Eigen/SparseCore>
 #include <algorithm>
 #include <chrono>
+#include <cstdint>
 #include <cmath>
 #include <numeric>
 #include <sstream>
@@ -90,63 +91,253 @@ Sparse umbrella(const PolyhedronTopology& T) {
   return L;
 }
 
-// One regularised, weighted, damped least-squares solve over `nDof` unknown points:
-// min sum_r w_r |sum_i a_ri x_i - d_r|^2 + x^T Reg x + mu |x - x0|^2, with fixed DOFs (free[i] < 0)
-// moved to the right-hand side. Returns false when the factorisation fails.
-bool solveLevel(const std::vector<SparseWeights>& rows, const Eigen::VectorXd& w, const Eigen::MatrixX3d& D,
-                const Sparse& reg, double mu, const std::vector<int>& freeIndex, int nFree, Eigen::MatrixX3d& X) {
-  std::vector<Triplet> t;
-  std::size_t total = 0;
-  for (const auto& r : rows) total += r.size();
-  t.reserve(total);
-  Eigen::MatrixX3d rhsFixed = Eigen::MatrixX3d::Zero(static_cast<Eigen::Index>(rows.size()), 3);
-  for (std::size_t r = 0; r < rows.size(); ++r)
-    for (const auto& [i, a] : rows[r]) {
-      const int f = freeIndex[i];
-      if (f >= 0)
-        t.emplace_back(static_cast<int>(r), f, a);
-      else
-        rhsFixed.row(static_cast<Eigen::Index>(r)) += a * X.row(i);
-    }
-  Sparse A(static_cast<Eigen::Index>(rows.size()), nFree);
-  A.setFromTriplets(t.begin(), t.end());
-  const Sparse At = A.transpose() * w.asDiagonal();
-  Sparse N = At * A;
-  Eigen::MatrixX3d x0(nFree, 3);
-  for (std::size_t i = 0; i < freeIndex.size(); ++i)
-    if (freeIndex[i] >= 0) x0.row(freeIndex[i]) = X.row(static_cast<Eigen::Index>(i));
-  Eigen::MatrixX3d rhs = At * (D - rhsFixed);
-  if (reg.nonZeros() > 0) {
-    // Regulariser over all DOFs restricted to the free ones: fixed DOFs contribute -Reg_ff' x_fixed.
-    std::vector<Triplet> rt;
-    for (int k = 0; k < reg.outerSize(); ++k)
-      for (Sparse::InnerIterator it(reg, k); it; ++it) {
-        const int fi = freeIndex[it.row()], fj = freeIndex[it.col()];
-        if (fi >= 0 && fj >= 0)
-          rt.emplace_back(fi, fj, it.value());
-        else if (fi >= 0)
-          rhs.row(fi) -= it.value() * X.row(it.col());
-      }
-    Sparse R(nFree, nFree);
-    R.setFromTriplets(rt.begin(), rt.end());
-    N += R;
+// Weighted, regularised, damped least squares of one level, assembled quad by quad.
+//
+// Each data point r gives the linear map S(p_r) = sum_i a_ri x_i over the free DOFs x_i (points in
+// R^3). The residual is weighted by the 3x3 metric M_r = tau I + (1 - tau) n_r n_r^T: tau = 1 is
+// the seed's point-to-point distance (x, y, z decouple: one factorisation, three right-hand sides);
+// tau < 1 adds the point-to-plane (tangent-distance) term that makes the iteration converge like
+// Gauss-Newton on the true squared distance, with the small tangential part keeping the system
+// definite (the squared-distance minimisation of Pottmann et al. with a constant tangential weight).
+// Data points whose feet share a quad share their columns, so a quad's contribution is one small
+// dense product scattered once into the sparse normal matrix.
+bool solveLevel(const std::vector<SparseWeights>& rows, const std::vector<SurfacePoint>& feet,
+                const Eigen::MatrixX3d& normals, double tau, const Eigen::VectorXd& w, const Eigen::MatrixX3d& D,
+                const Sparse& reg, double mu, const std::vector<int>& freeIndex, int nFree,
+                Eigen::MatrixX3d& X) {
+  const bool coupled = tau < 1.0;
+  const int b = coupled ? 3 : 1;  // scalar unknowns per free DOF
+  const Eigen::Index dim = static_cast<Eigen::Index>(b) * nFree;
+  const Eigen::Index n = static_cast<Eigen::Index>(rows.size());
+  // Rows grouped by the quad of their foot point.
+  int nQuads = 0;
+  for (const auto& f : feet) nQuads = std::max(nQuads, f.quad + 1);
+  std::vector<int> start(static_cast<std::size_t>(nQuads) + 1, 0), order(static_cast<std::size_t>(n));
+  for (Eigen::Index r = 0; r < n; ++r)
+    if (w[r] > 0) ++start[feet[r].quad + 1];
+  for (int q = 0; q < nQuads; ++q) start[q + 1] += start[q];
+  {
+    std::vector<int> fill(start.begin(), start.end() - 1);
+    for (Eigen::Index r = 0; r < n; ++r)
+      if (w[r] > 0) order[fill[feet[r].quad]++] = static_cast<int>(r);
   }
-  double meanDiag = 0;
-  for (int i = 0; i < nFree; ++i) meanDiag += N.coeff(i, i);
-  meanDiag = nFree ? meanDiag / nFree : 1.0;
+  struct Block {
+    std::vector<int> cols;  // free indices, sorted
+    Eigen::MatrixXd G;      // (b K) x (b K)
+    Eigen::MatrixXd rhs;    // (b K) x (coupled ? 1 : 3)
+  };
+  std::vector<Block> blocks(static_cast<std::size_t>(nQuads));
+  // The free columns of each quad's rows (sorted), then the pattern of the normal matrix in blocks
+  // of b x b: block column j holds the block rows sharing a quad or a regulariser entry with j.
+  std::vector<std::vector<int>> quadCols(static_cast<std::size_t>(nQuads));
+  tbb::parallel_for(0, nQuads, [&](int q) {
+    std::vector<int>& c = quadCols[q];
+    for (int k = start[q]; k < start[q + 1]; ++k)
+      for (const auto& [i, a] : rows[order[k]])
+        if (freeIndex[i] >= 0) c.push_back(freeIndex[i]);
+    std::sort(c.begin(), c.end());
+    c.erase(std::unique(c.begin(), c.end()), c.end());
+  });
+  std::vector<std::vector<int>> colRows(static_cast<std::size_t>(nFree));
+  for (const auto& c : quadCols)
+    for (int j : c) colRows[j].insert(colRows[j].end(), c.begin(), c.end());
+  for (int k = 0; k < reg.outerSize(); ++k)
+    for (Sparse::InnerIterator it(reg, k); it; ++it)
+      if (freeIndex[it.row()] >= 0 && freeIndex[it.col()] >= 0)
+        colRows[freeIndex[it.col()]].push_back(freeIndex[it.row()]);
+  std::vector<std::int64_t> blockStart(static_cast<std::size_t>(nFree) + 1, 0);
+  for (int j = 0; j < nFree; ++j) {
+    auto& c = colRows[j];
+    c.push_back(j);  // the diagonal always (damping)
+    std::sort(c.begin(), c.end());
+    c.erase(std::unique(c.begin(), c.end()), c.end());
+    blockStart[j + 1] = blockStart[j] + static_cast<std::int64_t>(c.size());
+  }
+  std::vector<int> blockRow(static_cast<std::size_t>(blockStart[nFree]));
+  for (int j = 0; j < nFree; ++j) std::copy(colRows[j].begin(), colRows[j].end(), blockRow.begin() + blockStart[j]);
+  std::vector<std::vector<int>>().swap(colRows);
+  const int bb = b * b;
+  std::vector<double> vals(static_cast<std::size_t>(blockStart[nFree]) * bb, 0.0);  // column-major b x b blocks
+  auto blockPosition = [&](int i, int j) {
+    const auto first = blockRow.begin() + blockStart[j], last = blockRow.begin() + blockStart[j + 1];
+    return static_cast<std::int64_t>(std::lower_bound(first, last, i) - blockRow.begin());
+  };
+  auto buildBlock = [&](int q) {
+    Block& B = blocks[q];
+    const int r0 = start[q], r1 = start[q + 1];
+    B.cols = quadCols[q];
+    const int K = static_cast<int>(B.cols.size());
+    if (K == 0) return;
+    const int m = r1 - r0;
+    Eigen::MatrixXd A = Eigen::MatrixXd::Zero(m, K);   // sqrt(w) a_r
+    Eigen::MatrixX3d T(m, 3);                          // sqrt(w) (d_r - fixed part)
+    for (int k = 0; k < m; ++k) {
+      const int r = order[r0 + k];
+      const double sw = std::sqrt(w[r]);
+      Eigen::RowVector3d target = D.row(r);
+      for (const auto& [i, a] : rows[r]) {
+        const int f = freeIndex[i];
+        if (f < 0) {
+          target -= a * X.row(i);
+          continue;
+        }
+        const int j = static_cast<int>(std::lower_bound(B.cols.begin(), B.cols.end(), f) - B.cols.begin());
+        A(k, j) += sw * a;
+      }
+      T.row(k) = sw * target;
+    }
+    if (!coupled) {
+      B.G.noalias() = A.transpose() * A;
+      B.rhs.noalias() = A.transpose() * T;
+      return;
+    }
+    // Point-to-plane part: rows (a_r kron n_r) sqrt(1 - tau), targets n_r . d_r sqrt(1 - tau).
+    const double sp = std::sqrt(1.0 - tau);
+    Eigen::MatrixXd P(m, 3 * K);
+    Eigen::VectorXd t(m);
+    for (int k = 0; k < m; ++k) {
+      const Eigen::RowVector3d nr = normals.row(order[r0 + k]);
+      for (int j = 0; j < K; ++j) P.block<1, 3>(k, 3 * j) = (sp * A(k, j)) * nr;
+      t[k] = sp * nr.dot(T.row(k));
+    }
+    B.G.noalias() = P.transpose() * P;
+    B.rhs.noalias() = P.transpose() * t;
+    if (tau > 0) {
+      const Eigen::MatrixXd AA = tau * (A.transpose() * A);
+      const Eigen::MatrixX3d AT = tau * (A.transpose() * T);
+      for (int i = 0; i < K; ++i) {
+        for (int j = 0; j < K; ++j)
+          for (int c = 0; c < 3; ++c) B.G(3 * i + c, 3 * j + c) += AA(i, j);
+        for (int c = 0; c < 3; ++c) B.rhs(3 * i + c, 0) += AT(i, c);
+      }
+    }
+  };
+  Eigen::MatrixXd rhs = Eigen::MatrixXd::Zero(dim, coupled ? 1 : 3);
+  // Blocks are built in parallel and scattered in chunks, so memory stays bounded.
+  const int chunk = 256;
+  for (int q0 = 0; q0 < nQuads; q0 += chunk) {
+    const int q1 = std::min(nQuads, q0 + chunk);
+    tbb::parallel_for(q0, q1, [&](int q) { buildBlock(q); });
+    for (int q = q0; q < q1; ++q) {
+      Block& B = blocks[q];
+      const int K = static_cast<int>(B.cols.size());
+      if (B.G.rows() != b * K) continue;
+      for (int il = 0; il < K; ++il)
+        for (int ci = 0; ci < b; ++ci) rhs.row(b * B.cols[il] + ci) += B.rhs.row(b * il + ci);
+      for (int jl = 0; jl < K; ++jl) {
+        const int j = B.cols[jl];
+        std::int64_t p = blockStart[j];
+        for (int il = 0; il < K; ++il) {
+          while (blockRow[p] < B.cols[il]) ++p;  // both sorted: a merge walk
+          double* v = &vals[static_cast<std::size_t>(p) * bb];
+          for (int c = 0; c < b; ++c)
+            for (int r = 0; r < b; ++r) v[c * b + r] += B.G(b * il + r, b * jl + c);
+        }
+      }
+      Block().cols.swap(B.cols);
+      B.G.resize(0, 0);
+      B.rhs.resize(0, 0);
+    }
+  }
+  // Regulariser over all DOFs restricted to the free ones (the same for x, y and z): fixed DOFs
+  // contribute -Reg_ff' x_fixed to the right-hand side.
+  for (int k = 0; k < reg.outerSize(); ++k)
+    for (Sparse::InnerIterator it(reg, k); it; ++it) {
+      const int fi = freeIndex[it.row()], fj = freeIndex[it.col()];
+      if (fi < 0) continue;
+      if (fj >= 0) {
+        double* v = &vals[static_cast<std::size_t>(blockPosition(fi, fj)) * bb];
+        for (int c = 0; c < b; ++c) v[c * b + c] += it.value();
+      } else {
+        for (int c = 0; c < 3; ++c) (coupled ? rhs(3 * fi + c, 0) : rhs(fi, c)) -= it.value() * X(it.col(), c);
+      }
+    }
+  // The scalar matrix: column b j + c holds rows b i + r of every block (i, j).
+  Sparse N(dim, dim);
+  N.resizeNonZeros(static_cast<Eigen::Index>(vals.size()));
+  {
+    int* outer = N.outerIndexPtr();
+    int* inner = N.innerIndexPtr();
+    double* value = N.valuePtr();
+    std::int64_t k = 0;
+    outer[0] = 0;
+    for (int j = 0; j < nFree; ++j)
+      for (int c = 0; c < b; ++c) {
+        for (std::int64_t p = blockStart[j]; p < blockStart[j + 1]; ++p)
+          for (int r = 0; r < b; ++r) {
+            inner[k] = b * blockRow[p] + r;
+            value[k] = vals[static_cast<std::size_t>(p) * bb + c * b + r];
+            ++k;
+          }
+        outer[b * j + c + 1] = static_cast<int>(k);
+      }
+  }
+  std::vector<double>().swap(vals);
+  Eigen::MatrixXd x0(dim, coupled ? 1 : 3);
+  for (std::size_t i = 0; i < freeIndex.size(); ++i) {
+    const int f = freeIndex[i];
+    if (f < 0) continue;
+    for (int c = 0; c < 3; ++c) (coupled ? x0(3 * f + c, 0) : x0(f, c)) = X(static_cast<Eigen::Index>(i), c);
+  }
+  const double meanDiag = dim ? N.diagonal().sum() / static_cast<double>(dim) : 1.0;
   const double damp = std::max(mu * meanDiag, 1e-12 * meanDiag + 1e-300);
-  Sparse I(nFree, nFree);
-  I.setIdentity();
-  N += damp * I;
+  for (Eigen::Index i = 0; i < dim; ++i) N.coeffRef(i, i) += damp;
   rhs += damp * x0;
   Eigen::SimplicialLDLT<Sparse> solver;
   solver.compute(N);
   if (solver.info() != Eigen::Success) return false;
-  const Eigen::MatrixX3d x = solver.solve(rhs);
+  const Eigen::MatrixXd x = solver.solve(rhs);
   if (solver.info() != Eigen::Success || !x.allFinite()) return false;
-  for (std::size_t i = 0; i < freeIndex.size(); ++i)
-    if (freeIndex[i] >= 0) X.row(static_cast<Eigen::Index>(i)) = x.row(freeIndex[i]);
+  for (std::size_t i = 0; i < freeIndex.size(); ++i) {
+    const int f = freeIndex[i];
+    if (f < 0) continue;
+    for (int c = 0; c < 3; ++c) X(static_cast<Eigen::Index>(i), c) = coupled ? x(3 * f + c, 0) : x(f, c);
+  }
   return true;
+}
+
+// A spatially even subsample of about `target` points (all of them when there are fewer): one point
+// per cell of a cubic grid, the one nearest the cell centre, with the cell size adjusted to the count.
+// CT contours are dense along the slices and sparse across them; the subsample evens that out.
+Eigen::MatrixX3d evenSubsample(const Eigen::MatrixX3d& D, Eigen::Index target) {
+  const Eigen::Index n = D.rows();
+  if (target <= 0 || n <= target) return D;
+  const Eigen::RowVector3d lo = D.colwise().minCoeff();
+  const Eigen::RowVector3d ext = D.colwise().maxCoeff() - lo;
+  // Points on a surface: occupied cells ~ area / h^2; start from the bounding-box faces' area.
+  const double area = 2 * (ext[0] * ext[1] + ext[1] * ext[2] + ext[0] * ext[2]);
+  double h = std::sqrt(std::max(area, 1e-12) / static_cast<double>(target));
+  std::vector<int> picked;
+  for (int pass = 0; pass < 4; ++pass) {
+    std::vector<std::pair<std::uint64_t, int>> cell(static_cast<std::size_t>(n));
+    std::vector<double> off(static_cast<std::size_t>(n));
+    for (Eigen::Index i = 0; i < n; ++i) {
+      const Eigen::RowVector3d u = (D.row(i) - lo) / h;
+      const std::uint64_t cx = static_cast<std::uint64_t>(u[0]), cy = static_cast<std::uint64_t>(u[1]),
+                          cz = static_cast<std::uint64_t>(u[2]);
+      cell[i] = {(cx << 42) | (cy << 21) | cz, static_cast<int>(i)};
+      const Eigen::RowVector3d c(std::floor(u[0]) + 0.5, std::floor(u[1]) + 0.5, std::floor(u[2]) + 0.5);
+      off[i] = (u - c).squaredNorm();
+    }
+    std::sort(cell.begin(), cell.end());
+    picked.clear();
+    for (std::size_t a = 0; a < cell.size();) {
+      std::size_t b = a, best = a;
+      while (b < cell.size() && cell[b].first == cell[a].first) {
+        if (off[cell[b].second] < off[cell[best].second]) best = b;
+        ++b;
+      }
+      picked.push_back(cell[best].second);
+      a = b;
+    }
+    const double ratio = static_cast<double>(picked.size()) / static_cast<double>(target);
+    if (ratio > 0.8 && ratio < 1.25) break;
+    h *= std::sqrt(ratio);
+  }
+  std::sort(picked.begin(), picked.end());
+  Eigen::MatrixX3d out(static_cast<Eigen::Index>(picked.size()), 3);
+  for (std::size_t k = 0; k < picked.size(); ++k) out.row(static_cast<Eigen::Index>(k)) = D.row(picked[k]);
+  return out;
 }
 
 // Similarity (scale s, rotation R, translation t) minimising sum |s R q + t - d|^2 (Umeyama).
@@ -250,7 +441,8 @@ Similarity align(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const FitO
       best = sim;
     }
   }
-  return icp(best, D, std::max(1, o.alignIterations), nullptr);
+  // The final refinement on all data, or on an even subsample when the levels subsample too.
+  return icp(best, o.samplesPerVertex > 0 ? evenSubsample(D, 5000) : D, std::max(1, o.alignIterations), nullptr);
 }
 
 // Seed scheme, level 3: each patch fitted alone to the data projecting into its support, with the
@@ -333,6 +525,15 @@ int fitPatchesSeed(ManifoldSurface& S, const Eigen::MatrixX3d& D, const Projecti
 
 }  // namespace
 
+FitOptions denseScanOptions() {
+  FitOptions o;
+  o.surface.levels = 2;
+  o.tangentWeight = 0.01;
+  o.samplesPerVertex = 40;
+  o.coarseTolerance = 0.03;
+  return o;
+}
+
 LevelReport distanceStatistics(const Eigen::VectorXd& d) {
   LevelReport r;
   const Eigen::Index n = d.size();
@@ -360,6 +561,10 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
   if (!(o.tolerance > 0)) CARPUS_THROW_INPUT("fit: tolerance must be > 0");
   if (!(o.beta >= 0) || !(o.alphaC >= 0) || !(o.smoothness >= 0) || !(o.damping >= 0))
     CARPUS_THROW_INPUT("fit: beta, alphaC, smoothness and damping must be >= 0");
+  if (!(o.tangentWeight > 0) || !(o.tangentWeight <= 1))
+    CARPUS_THROW_INPUT("fit: tangentWeight must be in (0, 1], got ", o.tangentWeight);
+  if (o.samplesPerVertex < 0) CARPUS_THROW_INPUT("fit: samplesPerVertex must be >= 0, got ", o.samplesPerVertex);
+  if (!(o.coarseTolerance >= 0)) CARPUS_THROW_INPUT("fit: coarseTolerance must be >= 0");
   const double extent = (D.colwise().maxCoeff() - D.colwise().minCoeff()).norm();
   if (!(extent > 0)) CARPUS_THROW_INPUT("fit: all data points coincide");
 
@@ -388,11 +593,17 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
     report(0, o.alignIterations, secondsSince(ta), project(S, D, nullptr, o.threads));
   }
 
-  const Eigen::Index n = D.rows();
   Projection P;
   for (int level = 1; level <= o.levels; ++level) {
     const auto tl = Clock::now();
-    P = project(S, D, nullptr, o.threads);
+    // The polyhedron levels have few unknowns: a spatially even subsample of the data fits them as
+    // well as all of it, at a fraction of the cost; level 3 and every report use all points.
+    const int nVertices = level == 1 ? S.topology().generator.nVertices() : S.topology().manifold.nVertices();
+    const Eigen::MatrixX3d Dl = level <= 2 && o.samplesPerVertex > 0
+                                    ? evenSubsample(D, static_cast<Eigen::Index>(o.samplesPerVertex) * nVertices)
+                                    : D;
+    const Eigen::Index n = Dl.rows();
+    P = project(S, Dl, nullptr, o.threads);
     double prevRms = rms(P.distance);
     int it = 0;
     bool converged = false;
@@ -406,7 +617,7 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
       if (o.scheme == Scheme::Robust && level >= 2) w = tukeyWeights(P.signedDistance, o.tukey, o.minSigma);
       if (level == 3 && o.scheme == Scheme::Seed) {
         const int minPts = o.minPointsPerPatch > 0 ? o.minPointsPerPatch : S.options().grid * S.options().grid;
-        patchesFitted = fitPatchesSeed(S, D, P, o, minPts);
+        patchesFitted = fitPatchesSeed(S, Dl, P, o, minPts);
       } else {
         std::vector<SparseWeights> rows(n);
         tbb::parallel_for(Eigen::Index(0), n, [&](Eigen::Index r) {
@@ -457,7 +668,10 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
           reg.setFromTriplets(rt.begin(), rt.end());
         }
         const double mu = o.scheme == Scheme::Robust ? o.damping : 0.0;
-        if (nFree == 0 || !solveLevel(rows, w, D, reg, mu, freeIndex, nFree, X)) {
+        // Point-to-plane on the polyhedron levels; level 3 stays point-to-point: its coupled x, y, z
+        // system (3 x 25 unknowns per chart) costs ~10x more to factorise than three right-hand sides.
+        const double tau = o.scheme == Scheme::Robust && level <= 2 ? o.tangentWeight : 1.0;
+        if (nFree == 0 || !solveLevel(rows, P.feet, P.normals, tau, w, Dl, reg, mu, freeIndex, nFree, X)) {
           res.status = Status::NumericalIssue;
           res.message = "level " + std::to_string(level) + ": the least-squares system could not be solved";
           break;
@@ -466,7 +680,7 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
         else if (level == 2) S.setManifoldPositions(X);
         else S.setControlPoints(ControlPoints(X));
       }
-      P = project(S, D, &P.feet, o.threads);
+      P = project(S, Dl, &P.feet, o.threads);
       const double now = rms(P.distance);
       if (!std::isfinite(now)) {
         res.status = Status::NumericalIssue;
@@ -483,7 +697,9 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
       }
       const double change = std::abs(prevRms - now);
       prevRms = now;
-      if (change <= o.tolerance * std::max(now, 1e-9)) {
+      // A level that another level follows only has to bring the surface into that level's basin.
+      const double tol = level < o.levels ? std::max(o.tolerance, o.coarseTolerance) : o.tolerance;
+      if (change <= tol * std::max(now, 1e-9)) {
         converged = true;
         break;
       }

@@ -18,9 +18,10 @@ namespace carpus::fit {
 
 /// seed: point projection + linear least squares, per-patch fits at level 3 with the 5x5 grid of
 ///       tangent-plane constraints, no robust weights (the paper).
-/// robust: the default - the same projection, but one global sparse solve per level (level 3 blends
-///       the overlapping patches exactly), Levenberg-Marquardt damping towards the current surface,
-///       Tukey weights on a MAD scale against spurious interior points and outliers.
+/// robust: the default - point-to-plane residuals with a small tangential part on levels 1 and 2, one
+///       global sparse solve per level (level 3 blends the overlapping patches exactly),
+///       Levenberg-Marquardt damping towards the current surface, Tukey weights on a MAD scale against
+///       spurious interior points and outliers.
 enum class Scheme { Seed, Robust };
 
 struct FitOptions {
@@ -33,14 +34,28 @@ struct FitOptions {
   double alphaC = 1.0;             ///< weight of the 5x5 patch grid constraints (seed scheme), 1 = one data point
   double smoothness = 1e-3;        ///< thin-plate weight on each patch's control grid at level 3
   double damping = 1e-3;           ///< LM damping (robust scheme), relative to the mean diagonal
-  double tolerance = 5e-3;         ///< stop a level when |RMS change| < tolerance * RMS
+  /// Robust scheme, levels 1 and 2: weight of the tangential part of each residual; 1 = point-to-point
+  /// distance (the seed's), < 1 = mostly point-to-plane (squared-distance minimisation, Gauss-Newton-like
+  /// convergence). Level 3 always uses the point-to-point distance.
+  double tangentWeight = 1.0;
+  double tolerance = 5e-3;         ///< stop the last level when |RMS change| < tolerance * RMS
+  double coarseTolerance = 0;      ///< the same for a level that another level follows (at least tolerance)
   int maxIterations = 15;          ///< per level
+  /// Levels 1 and 2 fit a spatially even subsample of about this many points per polyhedron vertex
+  /// (0 = all points; then the alignment uses all points too); level 3 and the reports use all points.
+  int samplesPerVertex = 0;
   int minPointsPerPatch = 0;       ///< level 3 fits a patch only with at least this many points (0: grid^2)
   double tukey = 4.685;            ///< robust scheme: Tukey constant in MAD-sigmas
   double minSigma = 0.005;         ///< robust scheme: floor of the robust scale, mm
   int threads = 0;                 ///< 0 = all cores
   std::function<void(const std::string&)> progress;  ///< one line per level (may be empty)
 };
+
+/// The defaults keep the parameterisation of fits consistent across subjects (the shape statistics rely
+/// on it). For one dense scan (10k-100k points, e.g. a segmented bone's mesh vertices) where accuracy
+/// and time matter more: two refinement steps, point-to-plane levels 1 and 2 (tangentWeight 0.01) on
+/// even subsamples of 40 points per vertex, coarse levels stopped at a 3% RMS change (docs/fit.md).
+FitOptions denseScanOptions();
 
 /// Distances from the data points to the surface at the end of a level (mm).
 struct LevelReport {
