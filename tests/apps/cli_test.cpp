@@ -378,6 +378,22 @@ TEST_F(CliTest, PhantomFitDistancePipeline) {
   EXPECT_FALSE(fs::exists(dir_ / "x.surface"));
 }
 
+// --dense: the dense-scan preset (docs/fit.md) with two refinement steps unless --refinement is given.
+// On this lunate the default stops at level 1 (its later steps are undone) at 0.024 mm; the preset at
+// one refinement step reaches 0.015 mm (noise floor 0.0126).
+TEST_F(CliTest, FitDensePresetAndRefinementOverride) {
+  const json ph = carpusJson("phantom --shape lunate --noise-mm 0.02 --seed 4 -o ph");
+  const double floor = ph["noise_floor_mm"].get<double>();
+  const json base = carpusJson("fit ph/points.xyz -g ph/generator.obj -o base.surface -q");
+  const json dense = carpusJson("fit ph/points.xyz -g ph/generator.obj -o dense.surface --dense --refinement 1 -q");
+  EXPECT_LT(dense["final"]["mean_mm"].get<double>(), 0.8 * base["final"]["mean_mm"].get<double>());
+  EXPECT_GT(dense["final"]["mean_mm"].get<double>(), 0.9 * floor);  // not chasing the noise
+  EXPECT_EQ(carpusJson("inspect dense.surface")["charts"].get<int>(), carpusJson("inspect base.surface")["charts"].get<int>());
+  carpusJson("fit ph/points.xyz -g ph/generator.obj -o dense2.surface --dense --levels 1 -q");
+  EXPECT_EQ(carpusJson("inspect dense2.surface")["charts"].get<int>(),
+            4 * carpusJson("inspect base.surface")["charts"].get<int>() - 6);  // one more Catmull-Clark step
+}
+
 TEST_F(CliTest, ConvertBetweenFormats) {
   const std::string real = std::string(CARPUS_SHARED_DATA_DIR) + "/manske-carpal/ControlSample1_R_Lunate_Mesh.vtk";
   std::string input = kGenerators + "genus2.obj";
