@@ -55,6 +55,19 @@ Projection project(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const st
 
 double rms(const Eigen::VectorXd& d) { return d.size() ? std::sqrt(d.squaredNorm() / static_cast<double>(d.size())) : 0.0; }
 
+// RMS of the smallest `fraction` of the values.
+double trimmedRms(const Eigen::VectorXd& d, double fraction) {
+  const std::size_t n = static_cast<std::size_t>(d.size());
+  if (n == 0) return 0;
+  std::vector<double> v(d.data(), d.data() + n);
+  for (double& x : v) x *= x;
+  const std::size_t keep = std::max<std::size_t>(1, static_cast<std::size_t>(fraction * static_cast<double>(n)));
+  std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(keep - 1), v.end());
+  double sum = 0;
+  for (std::size_t i = 0; i < keep; ++i) sum += v[i];
+  return std::sqrt(sum / static_cast<double>(keep));
+}
+
 double median(std::vector<double> v) {
   if (v.empty()) return 0;
   const auto mid = v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2);
@@ -604,7 +617,11 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
                                     : D;
     const Eigen::Index n = Dl.rows();
     P = project(S, Dl, nullptr, o.threads);
-    double prevRms = rms(P.distance);
+    // Progress measure: the RMS, or with robust weights the RMS of the best 95% (spurious points that
+    // the weights rightly ignore must not make a good step look worse).
+    const bool trimmed = o.scheme == Scheme::Robust && level >= 2;
+    auto progress = [&](const Eigen::VectorXd& d) { return trimmed ? trimmedRms(d, 0.95) : rms(d); };
+    double prevRms = progress(P.distance);
     int it = 0;
     bool converged = false;
     int patchesFitted = 0;
@@ -681,7 +698,7 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
         else S.setControlPoints(ControlPoints(X));
       }
       P = project(S, Dl, &P.feet, o.threads);
-      const double now = rms(P.distance);
+      const double now = progress(P.distance);
       if (!std::isfinite(now)) {
         res.status = Status::NumericalIssue;
         res.message = "level " + std::to_string(level) + ": non-finite distances";
