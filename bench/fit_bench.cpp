@@ -57,7 +57,6 @@ void BM_FitRealBone(benchmark::State& state, const std::string& file, const std:
   std::optional<FitResult> r;
   for (auto _ : state) {
     r.emplace(fitSurface(points, generatorOf(type), o));
-    benchmark::DoNotOptimize(r->final.meanMm);
   }
   report(state, *r, points.rows());
 }
@@ -75,7 +74,6 @@ void BM_FitPhantomScaphoid(benchmark::State& state, Scheme scheme, bool dense) {
   std::optional<FitResult> r;
   for (auto _ : state) {
     r.emplace(fitSurface(s.points, generatorOf("scaphoid"), o));
-    benchmark::DoNotOptimize(r->final.meanMm);
   }
   report(state, *r, s.points.rows());
   state.counters["floor_mm"] = s.noiseFloor;
