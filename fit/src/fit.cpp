@@ -135,9 +135,8 @@ bool solveLevel(const std::vector<SparseWeights>& rows, const std::vector<Surfac
       if (w[r] > 0) order[fill[feet[r].quad]++] = static_cast<int>(r);
   }
   struct Block {
-    std::vector<int> cols;  // free indices, sorted
-    Eigen::MatrixXd G;      // (b K) x (b K)
-    Eigen::MatrixXd rhs;    // (b K) x (coupled ? 1 : 3)
+    Eigen::MatrixXd G;    // (b K) x (b K), K = quadCols[q].size(); empty for a quad without rows
+    Eigen::MatrixXd rhs;  // (b K) x (coupled ? 1 : 3)
   };
   std::vector<Block> blocks(static_cast<std::size_t>(nQuads));
   // The free columns of each quad's rows (sorted), then the pattern of the normal matrix in blocks
@@ -177,9 +176,9 @@ bool solveLevel(const std::vector<SparseWeights>& rows, const std::vector<Surfac
   };
   auto buildBlock = [&](int q) {
     Block& B = blocks[q];
+    const std::vector<int>& cols = quadCols[q];
     const int r0 = start[q], r1 = start[q + 1];
-    B.cols = quadCols[q];
-    const int K = static_cast<int>(B.cols.size());
+    const int K = static_cast<int>(cols.size());
     if (K == 0) return;
     const int m = r1 - r0;
     Eigen::MatrixXd A = Eigen::MatrixXd::Zero(m, K);   // sqrt(w) a_r
@@ -194,7 +193,7 @@ bool solveLevel(const std::vector<SparseWeights>& rows, const std::vector<Surfac
           target -= a * X.row(i);
           continue;
         }
-        const int j = static_cast<int>(std::lower_bound(B.cols.begin(), B.cols.end(), f) - B.cols.begin());
+        const int j = static_cast<int>(std::lower_bound(cols.begin(), cols.end(), f) - cols.begin());
         A(k, j) += sw * a;
       }
       T.row(k) = sw * target;
@@ -233,21 +232,21 @@ bool solveLevel(const std::vector<SparseWeights>& rows, const std::vector<Surfac
     tbb::parallel_for(q0, q1, [&](int q) { buildBlock(q); });
     for (int q = q0; q < q1; ++q) {
       Block& B = blocks[q];
-      const int K = static_cast<int>(B.cols.size());
-      if (B.G.rows() != b * K) continue;
+      const std::vector<int>& cols = quadCols[q];
+      const int K = static_cast<int>(cols.size());
+      if (K == 0) continue;
       for (int il = 0; il < K; ++il)
-        for (int ci = 0; ci < b; ++ci) rhs.row(b * B.cols[il] + ci) += B.rhs.row(b * il + ci);
+        for (int ci = 0; ci < b; ++ci) rhs.row(b * cols[il] + ci) += B.rhs.row(b * il + ci);
       for (int jl = 0; jl < K; ++jl) {
-        const int j = B.cols[jl];
+        const int j = cols[jl];
         std::int64_t p = blockStart[j];
         for (int il = 0; il < K; ++il) {
-          while (blockRow[p] < B.cols[il]) ++p;  // both sorted: a merge walk
+          while (blockRow[p] < cols[il]) ++p;  // both sorted: a merge walk
           double* v = &vals[static_cast<std::size_t>(p) * bb];
           for (int c = 0; c < b; ++c)
             for (int r = 0; r < b; ++r) v[c * b + r] += B.G(b * il + r, b * jl + c);
         }
       }
-      Block().cols.swap(B.cols);
       B.G.resize(0, 0);
       B.rhs.resize(0, 0);
     }
@@ -612,9 +611,10 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
     // The polyhedron levels have few unknowns: a spatially even subsample of the data fits them as
     // well as all of it, at a fraction of the cost; level 3 and every report use all points.
     const int nVertices = level == 1 ? S.topology().generator.nVertices() : S.topology().manifold.nVertices();
-    const Eigen::MatrixX3d Dl = level <= 2 && o.samplesPerVertex > 0
-                                    ? evenSubsample(D, static_cast<Eigen::Index>(o.samplesPerVertex) * nVertices)
-                                    : D;
+    Eigen::MatrixX3d subsample;
+    if (level <= 2 && o.samplesPerVertex > 0)
+      subsample = evenSubsample(D, static_cast<Eigen::Index>(o.samplesPerVertex) * nVertices);
+    const Eigen::MatrixX3d& Dl = subsample.rows() > 0 ? subsample : D;
     const Eigen::Index n = Dl.rows();
     P = project(S, Dl, nullptr, o.threads);
     // Progress measure: the RMS, or with robust weights the RMS of the best 95% (spurious points that
