@@ -298,23 +298,6 @@ std::string seconds1(double s) {
   return os.str();
 }
 
-}  // namespace
-
-namespace {
-SubjectResult runSubjectHere(const Cohort& cohort, int subject, const std::string& dir, const RunOptions& options);
-}  // namespace
-
-SubjectResult runSubject(const Cohort& cohort, int subject, const std::string& dir, const RunOptions& options) {
-  // Single-threaded inside, also where the libraries parallelise internally (Embree's BVH builds,
-  // the tessellation error bounds): a one-slot arena. Parallelism comes from running subjects side
-  // by side (runCohort's arena, or one task per worker on Dask), which then never oversubscribes.
-  tbb::task_arena arena(1);
-  SubjectResult result;
-  arena.execute([&] { result = runSubjectHere(cohort, subject, dir, options); });
-  return result;
-}
-
-namespace {
 SubjectResult runSubjectHere(const Cohort& cohort, int subject, const std::string& dir, const RunOptions& options) {
   if (subject < 0 || subject >= static_cast<int>(cohort.subjects.size()))
     CARPUS_THROW_INPUT("runSubject: subject index ", subject, " out of range [0, ", cohort.subjects.size(), ")");
@@ -416,5 +399,15 @@ SubjectResult runSubjectHere(const Cohort& cohort, int subject, const std::strin
 }
 
 }  // namespace
+
+SubjectResult runSubject(const Cohort& cohort, int subject, const std::string& dir, const RunOptions& options) {
+  // Single-threaded inside, also where the libraries parallelise internally (Embree's BVH builds,
+  // the tessellation error bounds): a one-slot arena. Parallelism comes from running subjects side
+  // by side (runCohort's arena, or one task per worker on Dask), which then never oversubscribes.
+  tbb::task_arena arena(1);
+  SubjectResult result;
+  arena.execute([&] { result = runSubjectHere(cohort, subject, dir, options); });
+  return result;
+}
 
 }  // namespace carpus::cohort
