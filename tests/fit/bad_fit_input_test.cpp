@@ -79,6 +79,17 @@ TEST(BadFitInput, BadOptions) {
   o = FitOptions{};
   o.damping = -1;
   EXPECT_EQ(error(o), "fit: beta, alphaC, smoothness and damping must be >= 0");
+  o = FitOptions{};
+  o.tangentWeight = 0;
+  EXPECT_EQ(error(o), "fit: tangentWeight must be in (0, 1], got 0");
+  o.tangentWeight = 1.5;
+  EXPECT_EQ(error(o), "fit: tangentWeight must be in (0, 1], got 1.5");
+  o = FitOptions{};
+  o.samplesPerVertex = -1;
+  EXPECT_EQ(error(o), "fit: samplesPerVertex must be >= 0, got -1");
+  o = FitOptions{};
+  o.coarseTolerance = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_EQ(error(o), "fit: coarseTolerance must be >= 0");
 }
 
 TEST(BadFitInput, DegenerateButFinitePointSetsFitOrFailCleanly) {
