@@ -9,11 +9,23 @@ in millimetres:
   tube.obj        hexagonal tube (radius 10 mm, 3 rings over 30 mm) closed by a hexagon cap at
                   z = 0 and open at the top: one boundary loop
   octahedron.obj  genus 0, 8 triangles, vertices at 10 mm from the centre
-Run from anywhere: /usr/bin/python3 scripts/make_generators.py [OUTPUT_DIR]
+  capsule.obj     the generic genus-0 generator for any carpal bone: an ellipsoid-like capsule
+                  (24 x 16 x 12 mm) of 5 rings of 8 vertices along x and a tip vertex at each end,
+                  all quads (42 vertices, 40 faces); the fit's alignment scales and turns it onto
+                  the data's principal axes
+With --carpus PATH_TO_CARPUS_BINARY, also the bone-type generators, written by `carpus phantom`
+from the nominal phantom shapes (docs/phantom.md):
+  scaphoid.obj, lunate.obj, capitate.obj   genus 0, rings of 8 vertices swept along the bone
+  radius.obj      a truncated long bone: rings swept up the shaft, open at the cut (one boundary
+                  loop), closed by a cap over the distal end
+Run from anywhere: /usr/bin/python3 scripts/make_generators.py [--carpus BIN] [OUTPUT_DIR]
 """
 import math
 import os
+import shutil
+import subprocess
 import sys
+import tempfile
 
 
 def voxel_surface(cells, size):
@@ -89,6 +101,47 @@ def octahedron(s=10.0):
     return vertices, faces
 
 
+def capsule(rings=5, ring_size=8, a=12.0, b=8.0, c=6.0):
+    """Rings at polar angles pi*(i+1)/(rings+1) of an ellipsoid with half-axes a, b, c; 4 quads per cap."""
+    vertices = []
+    for i in range(rings):
+        theta = math.pi * (i + 1) / (rings + 1)
+        x, r = -a * math.cos(theta), math.sin(theta)
+        for k in range(ring_size):
+            phi = 2 * math.pi * (k + 0.5) / ring_size
+            vertices.append((x, b * r * math.cos(phi), c * r * math.sin(phi)))
+
+    def vid(i, k):
+        return i * ring_size + k % ring_size
+
+    faces = []
+    for i in range(rings - 1):
+        for k in range(ring_size):
+            faces.append([vid(i, k), vid(i, k + 1), vid(i + 1, k + 1), vid(i + 1, k)])
+    low, high = len(vertices), len(vertices) + 1
+    vertices += [(-a, 0.0, 0.0), (a, 0.0, 0.0)]
+    for k in range(0, ring_size, 2):
+        faces.append([vid(0, k + 2), vid(0, k + 1), vid(0, k), low])
+        faces.append([vid(rings - 1, k), vid(rings - 1, k + 1), vid(rings - 1, k + 2), high])
+    return vertices, faces
+
+
+def bone_type_generators(carpus, out_dir):
+    """The phantom generator of each nominal bone-type shape, via `carpus phantom` (full precision)."""
+    for shape in ("scaphoid", "lunate", "capitate", "radius"):
+        with tempfile.TemporaryDirectory() as tmp:
+            subprocess.run([carpus, "phantom", "--shape", shape, "-o", tmp], check=True, stdout=subprocess.DEVNULL)
+            with open(os.path.join(tmp, "generator.obj"), encoding="ascii") as f:
+                body = [line for line in f if not line.startswith("#")]
+        head = [f"# carpus generator polyhedron: {shape}, the phantom generator of the nominal {shape} shape\n",
+                "# mm, counter-clockwise seen from outside\n",
+                f"# made by scripts/make_generators.py --carpus (carpus phantom --shape {shape})\n"]
+        path = os.path.join(out_dir, shape + ".obj")
+        with open(path + ".tmp", "w", encoding="ascii", newline="\n") as out:
+            out.writelines(head + body)
+        os.replace(path + ".tmp", path)
+
+
 def number(x):
     x = 0.0 if abs(x) < 1e-12 else x
     text = repr(round(x, 12))
@@ -109,7 +162,14 @@ def write_obj(path, title, vertices, faces):
 
 def main():
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    out_dir = sys.argv[1] if len(sys.argv) > 1 else os.path.join(root, "data", "generators")
+    args = sys.argv[1:]
+    carpus = None
+    if args[:1] == ["--carpus"]:
+        if len(args) < 2:
+            sys.exit("make_generators.py: --carpus needs the path of the carpus binary")
+        carpus = shutil.which(args[1]) or args[1]
+        args = args[2:]
+    out_dir = args[0] if args else os.path.join(root, "data", "generators")
     os.makedirs(out_dir, exist_ok=True)
     shapes = [
         ("cube", "cube, genus 0, 20 mm", cube()),
@@ -117,9 +177,12 @@ def main():
         ("genus2", "5 x 3 voxel slab with two holes, genus 2", genus2()),
         ("tube", "hexagonal tube closed at z = 0, open at the top (one boundary loop)", tube()),
         ("octahedron", "octahedron, triangles, genus 0", octahedron()),
+        ("capsule", "generic genus-0 capsule for any carpal bone, 5 rings of 8 and two tips", capsule()),
     ]
     for name, title, (vertices, faces) in shapes:
         write_obj(os.path.join(out_dir, name + ".obj"), title, vertices, faces)
+    if carpus:
+        bone_type_generators(carpus, out_dir)
 
 
 if __name__ == "__main__":

@@ -55,19 +55,6 @@ Projection project(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const st
 
 double rms(const Eigen::VectorXd& d) { return d.size() ? std::sqrt(d.squaredNorm() / static_cast<double>(d.size())) : 0.0; }
 
-// RMS of the smallest `fraction` of the values.
-double trimmedRms(const Eigen::VectorXd& d, double fraction) {
-  const std::size_t n = static_cast<std::size_t>(d.size());
-  if (n == 0) return 0;
-  std::vector<double> v(d.data(), d.data() + n);
-  for (double& x : v) x *= x;
-  const std::size_t keep = std::max<std::size_t>(1, static_cast<std::size_t>(fraction * static_cast<double>(n)));
-  std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(keep - 1), v.end());
-  double sum = 0;
-  for (std::size_t i = 0; i < keep; ++i) sum += v[i];
-  return std::sqrt(sum / static_cast<double>(keep));
-}
-
 double median(std::vector<double> v) {
   if (v.empty()) return 0;
   const auto mid = v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2);
@@ -87,6 +74,74 @@ Eigen::VectorXd tukeyWeights(const Eigen::VectorXd& r, double c, double minSigma
     w[i] = std::abs(u) >= 1 ? 0.0 : (1 - u * u) * (1 - u * u);
   }
   return w;
+}
+
+// The data points of each point's neighbourhood: the 3x3x3 block of grid cells of size h around its
+// cell (one list per occupied cell, shared by the points in it).
+struct CellNeighbourhoods {
+  std::vector<int> cellOf;                // per point
+  std::vector<std::vector<int>> members;  // per occupied cell: the points of its block
+};
+
+CellNeighbourhoods cellNeighbourhoods(const Eigen::MatrixX3d& D, double h) {
+  CellNeighbourhoods N;
+  const Eigen::Index n = D.rows();
+  if (n == 0) return N;
+  const Eigen::RowVector3d lo = D.colwise().minCoeff();
+  const double ext = (D.colwise().maxCoeff() - lo).maxCoeff();
+  h = std::max(h, ext / double(1 << 20));  // 21 bits per coordinate in the key
+  auto key = [](std::uint64_t x, std::uint64_t y, std::uint64_t z) { return (x << 42) | (y << 21) | z; };
+  std::vector<std::pair<std::uint64_t, int>> byCell(static_cast<std::size_t>(n));
+  for (Eigen::Index i = 0; i < n; ++i) {
+    const Eigen::RowVector3d u = (D.row(i) - lo) / h;  // cell coordinates start at 1: neighbours stay >= 0
+    byCell[i] = {key(static_cast<std::uint64_t>(u[0]) + 1, static_cast<std::uint64_t>(u[1]) + 1,
+                     static_cast<std::uint64_t>(u[2]) + 1),
+                 static_cast<int>(i)};
+  }
+  std::sort(byCell.begin(), byCell.end());
+  std::vector<std::uint64_t> keys;
+  std::vector<std::size_t> start;
+  N.cellOf.resize(static_cast<std::size_t>(n));
+  for (std::size_t a = 0; a < byCell.size(); ++a) {
+    if (a == 0 || byCell[a].first != byCell[a - 1].first) {
+      keys.push_back(byCell[a].first);
+      start.push_back(a);
+    }
+    N.cellOf[byCell[a].second] = static_cast<int>(keys.size()) - 1;
+  }
+  start.push_back(byCell.size());
+  N.members.resize(keys.size());
+  const std::uint64_t m21 = (std::uint64_t(1) << 21) - 1;
+  tbb::parallel_for(std::size_t(0), keys.size(), [&](std::size_t c) {
+    const std::uint64_t x = keys[c] >> 42, y = (keys[c] >> 21) & m21, z = keys[c] & m21;
+    for (std::uint64_t dx = 0; dx < 3; ++dx)
+      for (std::uint64_t dy = 0; dy < 3; ++dy)
+        for (std::uint64_t dz = 0; dz < 3; ++dz) {
+          const auto it = std::lower_bound(keys.begin(), keys.end(), key(x + dx - 1, y + dy - 1, z + dz - 1));
+          if (it == keys.end() || *it != key(x + dx - 1, y + dy - 1, z + dz - 1)) continue;
+          const std::size_t k = static_cast<std::size_t>(it - keys.begin());
+          for (std::size_t a = start[k]; a < start[k + 1]; ++a) N.members[c].push_back(byCell[a].second);
+        }
+  });
+  return N;
+}
+
+// Residuals relative to the median of their neighbourhood. Where the surface does not yet reach a real
+// feature (a styloid tip, a groove), a whole neighbourhood of data points is off by the same amount and
+// keeps its weight; a spurious point departs from its neighbours and is still rejected. A neighbourhood
+// with fewer than minCount points (an isolated point) keeps the plain residual.
+Eigen::VectorXd coherentResiduals(const CellNeighbourhoods& N, const Eigen::VectorXd& r, int minCount) {
+  std::vector<double> trend(N.members.size(), 0.0);
+  tbb::parallel_for(std::size_t(0), N.members.size(), [&](std::size_t c) {
+    const std::vector<int>& m = N.members[c];
+    if (static_cast<int>(m.size()) < minCount) return;
+    std::vector<double> v(m.size());
+    for (std::size_t k = 0; k < m.size(); ++k) v[k] = r[m[k]];
+    trend[c] = median(v);
+  });
+  Eigen::VectorXd out(r.size());
+  for (Eigen::Index i = 0; i < r.size(); ++i) out[i] = r[i] - trend[N.cellOf[i]];
+  return out;
 }
 
 // Umbrella operator of a polyhedron: (L x)_v = x_v - mean of its edge neighbours.
@@ -389,7 +444,7 @@ void principalAxes(const Eigen::MatrixX3d& X, const Eigen::VectorXd& weights, Ei
   var = C.trace();
 }
 
-// Initial alignment: principal axes + scale (4 right-handed sign choices), then trimmed similarity ICP.
+// Initial alignment: principal axes + scale (24 right-handed axis assignments), then trimmed similarity ICP.
 Similarity align(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const FitOptions& o) {
   SurfaceQueryOptions qo;
   qo.resolution = 3;
@@ -438,18 +493,48 @@ Similarity align(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const FitO
     return sim;
   };
 
-  Similarity best;
-  double bestErr = std::numeric_limits<double>::infinity();
+  // Every right-handed assignment of the generator's principal axes to the data's (6 orders x 4 sign
+  // choices): instances of one bone type in other proportions can order their axes differently. Each
+  // start gets 3 ICP iterations on a small subsample; the 8 best get 5 more on the larger one.
+  const int stride1 = std::max(1, n / 1000);
+  Eigen::MatrixX3d Dsmall((n + stride1 - 1) / stride1, 3);
+  for (int i = 0, k = 0; i < n; i += stride1) Dsmall.row(k++) = D.row(i);
   const double signs[4][3] = {{1, 1, 1}, {1, -1, -1}, {-1, 1, -1}, {-1, -1, 1}};
-  for (const auto& sg : signs) {
-    Similarity sim;
-    sim.s = s0;
-    sim.R = Ud * Eigen::Vector3d(sg[0], sg[1], sg[2]).asDiagonal() * Ug.transpose();
-    sim.t = cd - s0 * sim.R * cg;
+  const int orders[6][3] = {{0, 1, 2}, {1, 0, 2}, {0, 2, 1}, {2, 1, 0}, {1, 2, 0}, {2, 0, 1}};
+  std::vector<std::pair<double, Similarity>> starts;
+  for (const auto& order : orders)
+    for (const auto& sg : signs) {
+      Eigen::Matrix3d P = Eigen::Matrix3d::Zero();  // generator axis order[k] -> data axis k
+      for (int k = 0; k < 3; ++k) P(k, order[k]) = 1;
+      Eigen::Vector3d sv(sg[0], sg[1], sg[2]);
+      if (P.determinant() < 0) sv = -sv;
+      Similarity sim;
+      sim.s = s0;
+      sim.R = Ud * sv.asDiagonal() * P * Ug.transpose();
+      sim.t = cd - s0 * sim.R * cg;
+      double err;
+      sim = icp(sim, Dsmall, 3, &err);
+      starts.emplace_back(err, sim);
+    }
+  std::stable_sort(starts.begin(), starts.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
+  std::vector<std::pair<double, Similarity>> refined;
+  for (std::size_t k = 0; k < std::min<std::size_t>(8, starts.size()); ++k) {
     double err;
-    sim = icp(sim, Dsub, 5, &err);
-    if (err < bestErr) {
-      bestErr = err;
+    const Similarity sim = icp(starts[k].second, Dsub, 5, &err);
+    refined.emplace_back(err, sim);
+  }
+  // Nearly symmetric bones fit almost equally well turned by 180 degrees; among the starts within
+  // `alignTies` of the best RMS the one that turns the generator least wins: scans of one bone type
+  // usually share the scanner's anatomical frame, and the generator is drawn in it.
+  double bestErr = std::numeric_limits<double>::infinity();
+  for (const auto& r : refined) bestErr = std::min(bestErr, r.first);
+  Similarity best;
+  double bestAngle = std::numeric_limits<double>::infinity();
+  for (const auto& [err, sim] : refined) {
+    if (err > (1 + o.alignTies) * bestErr) continue;
+    const double angle = Eigen::AngleAxisd(sim.R).angle();
+    if (angle < bestAngle - 1e-9) {
+      bestAngle = angle;
       best = sim;
     }
   }
@@ -577,6 +662,11 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
     CARPUS_THROW_INPUT("fit: tangentWeight must be in (0, 1], got ", o.tangentWeight);
   if (o.samplesPerVertex < 0) CARPUS_THROW_INPUT("fit: samplesPerVertex must be >= 0, got ", o.samplesPerVertex);
   if (!(o.coarseTolerance >= 0)) CARPUS_THROW_INPUT("fit: coarseTolerance must be >= 0");
+  if (!(o.coherenceCell >= 0) || !std::isfinite(o.coherenceCell))
+    CARPUS_THROW_INPUT("fit: coherenceCell must be a finite size >= 0 mm, got ", o.coherenceCell);
+  if (!(o.alignTies >= 0) || !std::isfinite(o.alignTies))
+    CARPUS_THROW_INPUT("fit: alignTies must be a finite fraction >= 0, got ", o.alignTies);
+  if (o.coherenceMinPoints < 1) CARPUS_THROW_INPUT("fit: coherenceMinPoints must be >= 1, got ", o.coherenceMinPoints);
   const double extent = (D.colwise().maxCoeff() - D.colwise().minCoeff()).norm();
   if (!(extent > 0)) CARPUS_THROW_INPUT("fit: all data points coincide");
 
@@ -617,10 +707,19 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
     const Eigen::MatrixX3d& Dl = subsample.rows() > 0 ? subsample : D;
     const Eigen::Index n = Dl.rows();
     P = project(S, Dl, nullptr, o.threads);
-    // Progress measure: the RMS, or with robust weights the RMS of the best 95% (spurious points that
-    // the weights rightly ignore must not make a good step look worse).
-    const bool trimmed = o.scheme == Scheme::Robust && level >= 2;
-    auto progress = [&](const Eigen::VectorXd& d) { return trimmed ? trimmedRms(d, 0.95) : rms(d); };
+    const CellNeighbourhoods cells =
+        o.scheme == Scheme::Robust && level >= 2 && o.coherenceCell > 0 ? cellNeighbourhoods(Dl, o.coherenceCell)
+                                                                        : CellNeighbourhoods{};
+    // Progress measure: the RMS, or with robust weights the weighted RMS under the weights of the step
+    // (spurious points that the weights rightly ignore must not make a good step look worse, and a
+    // feature that the step finally reaches must count).
+    const bool robust = o.scheme == Scheme::Robust && level >= 2;
+    Eigen::VectorXd w = Eigen::VectorXd::Ones(n);
+    auto progress = [&](const Eigen::VectorXd& d) {
+      if (!robust) return rms(d);
+      const double W = w.sum();
+      return W > 0 ? std::sqrt(w.dot(d.cwiseAbs2()) / W) : rms(d);
+    };
     double prevRms = progress(P.distance);
     int it = 0;
     bool converged = false;
@@ -628,10 +727,14 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
     for (it = 1; it <= o.maxIterations; ++it) {
       const ManifoldSurface before = S;  // the step is undone if it makes the fit worse
       const Projection projectionBefore = P;
-      Eigen::VectorXd w = Eigen::VectorXd::Ones(n);
       // Robust weights from level 2 on: at level 1 large residuals are misfit of the coarse shape,
       // not outliers, and down-weighting them would keep those regions from being fitted.
-      if (o.scheme == Scheme::Robust && level >= 2) w = tukeyWeights(P.signedDistance, o.tukey, o.minSigma);
+      if (robust) {
+        w = tukeyWeights(o.coherenceCell > 0 ? coherentResiduals(cells, P.signedDistance, o.coherenceMinPoints)
+                                             : P.signedDistance,
+                         o.tukey, o.minSigma);
+        prevRms = progress(P.distance);
+      }
       if (level == 3 && o.scheme == Scheme::Seed) {
         const int minPts = o.minPointsPerPatch > 0 ? o.minPointsPerPatch : S.options().grid * S.options().grid;
         patchesFitted = fitPatchesSeed(S, Dl, P, o, minPts);

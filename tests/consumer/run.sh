@@ -47,7 +47,7 @@ expect_file "carpus::kinematics library" -name 'libcarpus_kinematics.*'
 expect_file "package config" -name carpusConfig.cmake
 expect_file "package version file" -name carpusConfigVersion.cmake
 expect_file "exported targets" -name carpusTargets.cmake
-for g in cube genus1 genus2 tube octahedron; do
+for g in cube genus1 genus2 tube octahedron capsule scaphoid lunate capitate radius; do
   expect_file "generator $g.obj" -path "*/share/carpus/generators/$g.obj"
 done
 if [ -f "$build_dir/libcarpus_fit.a" ] || compgen -G "$build_dir/libcarpus_fit.so*" >/dev/null; then

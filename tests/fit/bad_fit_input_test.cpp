@@ -90,6 +90,17 @@ TEST(BadFitInput, BadOptions) {
   o = FitOptions{};
   o.coarseTolerance = std::numeric_limits<double>::quiet_NaN();
   EXPECT_EQ(error(o), "fit: coarseTolerance must be >= 0");
+  o = FitOptions{};
+  o.coherenceCell = -0.5;
+  EXPECT_EQ(error(o), "fit: coherenceCell must be a finite size >= 0 mm, got -0.5");
+  o.coherenceCell = std::numeric_limits<double>::infinity();
+  EXPECT_EQ(error(o), "fit: coherenceCell must be a finite size >= 0 mm, got inf");
+  o = FitOptions{};
+  o.alignTies = -1;
+  EXPECT_EQ(error(o), "fit: alignTies must be a finite fraction >= 0, got -1");
+  o = FitOptions{};
+  o.coherenceMinPoints = 0;
+  EXPECT_EQ(error(o), "fit: coherenceMinPoints must be >= 1, got 0");
 }
 
 TEST(BadFitInput, DegenerateButFinitePointSetsFitOrFailCleanly) {

@@ -125,15 +125,15 @@ TEST(Fit, SeedSchemeWithPerPatchFitsAndGridConstraints) {
 }
 
 // The real bones of ../shared/data/manske-carpal (three people; mesh vertices as data, 10k-20k points),
-// each with the phantom generator of its bone type and the dense-scan options. The issue's goal: mean
-// data-to-surface distance <= 0.03 mm and max <= 0.2 mm on every bone.
+// each with the generator of its bone type (data/generators/<type>.obj) and the dense-scan options. The
+// issue's goal: mean data-to-surface distance <= 0.03 mm and max <= 0.2 mm on every bone.
 TEST(Fit, RealCarpalBonesWithTheirTypeGenerators) {
   const std::string dir = std::string(CARPUS_SHARED_DATA_DIR) + "/manske-carpal/";
   if (!std::filesystem::exists(dir)) GTEST_SKIP() << "real bone data not found at " << dir << " (../shared/data absent)";
   const char* people[] = {"ControlSample1_R", "ControlSample2_L", "InjurySample1_R"};
   const char* types[][2] = {{"Scaphoid", "scaphoid"}, {"Lunate", "lunate"}, {"Capitate", "capitate"}};
   for (const auto& type : types) {
-    const Polyhedron g = Polyhedron::fromMesh(phantomGenerator(makeShape(type[1])), std::string(type[1]) + " generator");
+    const Polyhedron g = readPolyhedron(std::string(CARPUS_SOURCE_DIR) + "/data/generators/" + type[1] + ".obj");
     for (const char* who : people) {
       const std::string file = dir + who + "_" + type[0] + "_Mesh.vtk";
       const Eigen::MatrixX3d points = readMesh(file).vertices;
@@ -142,25 +142,24 @@ TEST(Fit, RealCarpalBonesWithTheirTypeGenerators) {
                   r.final.meanMm, r.final.maxMm, r.seconds);
       EXPECT_NE(r.status, Status::NumericalIssue) << file << ": " << r.message;
       EXPECT_LE(r.final.meanMm, 0.03) << file;
-      // Measured max 0.055-0.104 mm on scaphoids and lunates, 0.114-0.216 mm on capitates (the worst in
-      // their concave groove): the 0.2 mm goal is not yet met on two of the three capitates.
-      EXPECT_LE(r.final.maxMm, std::string(type[1]) == "capitate" ? 0.25 : 0.2) << file;
+      EXPECT_LE(r.final.maxMm, 0.2) << file;
     }
   }
 }
 
 // The issue's phantom goals on the other shapes, with their own generators (genus 1 and an open
 // boundary included): mean <= 1.3 x the noise floor, two-sided mean to the truth <= 0.02 mm, Hausdorff
-// <= 0.15 mm. Met by the capitate and the torus. Not yet by the lunate (Hausdorff 0.35 mm) and the open
-// radius (mean 1.66 x floor, two-sided 0.028, Hausdorff 0.75 mm, at the articular cap between the last
-// slices): for those two the test holds today's figures with a margin, so a regression still fails.
+// <= 0.15 mm. Met by the capitate and the torus; the open radius meets the first two (1.28 x, 0.019 mm).
+// Not yet met: the Hausdorff distance of the lunate (0.31 mm) and of the radius (0.71 mm, at the
+// articular cap between the last slices); for those the test holds today's figures with a margin, so a
+// regression still fails.
 TEST(Fit, PhantomShapesOfEveryTopologyMeetTheAccuracyGoals) {
   struct Limits {
     const char* name;
     double meanFloors, twoSided, hausdorff;
   };
-  for (const Limits& l : {Limits{"lunate", 1.3, 0.02, 0.5}, Limits{"capitate", 1.3, 0.02, 0.15},
-                          Limits{"torus", 1.3, 0.02, 0.15}, Limits{"radius", 2.0, 0.035, 1.0}}) {
+  for (const Limits& l : {Limits{"lunate", 1.3, 0.02, 0.45}, Limits{"capitate", 1.3, 0.02, 0.15},
+                          Limits{"torus", 1.3, 0.02, 0.15}, Limits{"radius", 1.3, 0.02, 1.0}}) {
     const char* name = l.name;
     const PhantomCase c = makeCase(name);
     const FitResult r = fitSurface(c.ct.points, c.generator);

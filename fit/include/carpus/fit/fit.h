@@ -29,7 +29,10 @@ struct FitOptions {
   Scheme scheme = Scheme::Robust;
   SurfaceOptions surface;          ///< refinement levels, k, patch degree and grid of the surface
   bool align = true;               ///< principal axes + similarity ICP before level 1
-  int alignIterations = 15;        ///< similarity ICP iterations (after 5 per start of the multi-start)
+  int alignIterations = 15;        ///< similarity ICP iterations (after the multi-start)
+  /// Alignment starts whose RMS is within this fraction of the best count as ties (a nearly symmetric
+  /// bone turned by 180 degrees); of those, the one that turns the generator least is taken.
+  double alignTies = 0.1;
   double beta = 0.05;              ///< centroid (umbrella) constraint weight per vertex, relative to one data point
   double alphaC = 1.0;             ///< weight of the 5x5 patch grid constraints (seed scheme), 1 = one data point
   double smoothness = 1e-3;        ///< thin-plate weight on each patch's control grid at level 3
@@ -47,6 +50,11 @@ struct FitOptions {
   int minPointsPerPatch = 0;       ///< level 3 fits a patch only with at least this many points (0: grid^2)
   double tukey = 4.685;            ///< robust scheme: Tukey constant in MAD-sigmas
   double minSigma = 0.005;         ///< robust scheme: floor of the robust scale, mm
+  /// Robust scheme: the Tukey weights judge each residual against the median residual of the data within
+  /// a block of 3x3x3 cells of this size (mm) around it, so a feature the surface does not yet reach keeps
+  /// its weight while a spurious point among surface points does not; 0 = plain residuals.
+  double coherenceCell = 0.2;
+  int coherenceMinPoints = 6;      ///< robust scheme: fewer points in the block = plain residual
   int threads = 0;                 ///< 0 = all cores
   std::function<void(const std::string&)> progress;  ///< one line per level (may be empty)
 };
