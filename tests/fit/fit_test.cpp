@@ -73,8 +73,8 @@ TEST(Fit, PhantomScaphoidReachesTheNoiseFloor) {
   ASSERT_EQ(r.levels.size(), 4u);  // alignment + 3 levels
   EXPECT_LT(r.levels[3].meanMm, r.levels[1].meanMm);  // each level improves on level 1
   // The goals: mean <= 1.3 x the noise floor, two-sided mean to the truth <= 0.02 mm,
-  // Hausdorff <= 0.15 mm (ends beyond the outermost slices included). Measured: 1.02 x, 0.0041 mm,
-  // 0.033 mm.
+  // Hausdorff <= 0.15 mm (ends beyond the outermost slices included). Measured: 1.02 x, 0.0042 mm,
+  // 0.032 mm.
   EXPECT_LT(r.final.meanMm, 1.3 * c.ct.noiseFloor);
   EXPECT_LT(two, 0.02);
   EXPECT_LT(haus, 0.15);
