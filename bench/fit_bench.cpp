@@ -40,7 +40,7 @@ const Polyhedron& generatorOf(const std::string& type) {
   static std::map<std::string, Polyhedron> cache;
   auto it = cache.find(type);
   if (it == cache.end())
-    it = cache.emplace(type, Polyhedron::fromMesh(phantomGenerator(makeShape(type)), type + " generator")).first;
+    it = cache.emplace(type, readPolyhedron(std::string(CARPUS_SOURCE_DIR) + "/data/generators/" + type + ".obj")).first;
   return it->second;
 }
 
@@ -94,6 +94,13 @@ CARPUS_REAL(c2_capitate, "ControlSample2_L_Capitate_Mesh.vtk", "capitate");
 CARPUS_REAL(i1_scaphoid, "InjurySample1_R_Scaphoid_Mesh.vtk", "scaphoid");
 CARPUS_REAL(i1_lunate, "InjurySample1_R_Lunate_Mesh.vtk", "lunate");
 CARPUS_REAL(i1_capitate, "InjurySample1_R_Capitate_Mesh.vtk", "capitate");
+// The generic genus-0 generator on the same bones, dense-scan preset only.
+#define CARPUS_CAPSULE(name, file)                                                                          \
+  BENCHMARK_CAPTURE(BM_FitRealBone, name, std::string(file), std::string("capsule"))                        \
+      ->ArgNames({"refinement", "dense"})->Args({2, 1})->Unit(benchmark::kMillisecond)->Iterations(1)
+CARPUS_CAPSULE(c1_scaphoid_capsule, "ControlSample1_R_Scaphoid_Mesh.vtk");
+CARPUS_CAPSULE(c1_lunate_capsule, "ControlSample1_R_Lunate_Mesh.vtk");
+CARPUS_CAPSULE(c1_capitate_capsule, "ControlSample1_R_Capitate_Mesh.vtk");
 
 BENCHMARK_CAPTURE(BM_FitPhantomScaphoid, robust, Scheme::Robust, false)
     ->ArgName("spacing_um")->Arg(400)->Arg(100)->Arg(30)->Arg(10)->Unit(benchmark::kMillisecond)->Iterations(1);

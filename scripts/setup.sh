@@ -9,6 +9,7 @@ PACKAGES=(
   libeigen3-dev libembree-dev libopenmesh-dev libtbb-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   libcli11-dev nlohmann-json3-dev libstb-dev
+  libsuitesparse-dev libopenblas-dev
 )
 if [ "${CARPUS_WITH_PYTHON:-1}" = "1" ]; then
   PACKAGES+=(pybind11-dev python3-dev python3-numpy python3-pytest python3-distributed)

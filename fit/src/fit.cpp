@@ -2,6 +2,11 @@
 
 #include <Eigen/Dense>
 #include <Eigen/SparseCholesky>
+#ifdef CARPUS_HAVE_CHOLMOD
+#include <Eigen/CholmodSupport>
+// Present when the BLAS behind CHOLMOD is OpenBLAS (weak: null with any other BLAS).
+extern "C" void openblas_set_num_threads(int) __attribute__((weak));
+#endif
 #include <Eigen/SparseCore>
 #include <algorithm>
 #include <chrono>
@@ -350,7 +355,20 @@ bool solveLevel(const std::vector<SparseWeights>& rows, const std::vector<Surfac
   const double damp = std::max(mu * meanDiag, 1e-12 * meanDiag + 1e-300);
   for (Eigen::Index i = 0; i < dim; ++i) N.coeffRef(i, i) += damp;
   rhs += damp * x0;
+#ifdef CARPUS_HAVE_CHOLMOD
+  // Supernodal Cholesky: the dense blocks of overlapping charts (25 control points each) go through
+  // BLAS-3 instead of one column at a time. BLAS runs on one thread: carpus parallelises above the
+  // solver (points, bones, subjects), and OpenBLAS's own threads only oversubscribed the cores (the
+  // demo's parallel fits took 1.5x as long; one fit alone is as fast on one BLAS thread as on two).
+  static const bool blasSingleThreaded = [] {
+    if (openblas_set_num_threads) openblas_set_num_threads(1);
+    return true;
+  }();
+  (void)blasSingleThreaded;
+  Eigen::CholmodSupernodalLLT<Sparse> solver;
+#else
   Eigen::SimplicialLDLT<Sparse> solver;
+#endif
   solver.compute(N);
   if (solver.info() != Eigen::Success) return false;
   const Eigen::MatrixXd x = solver.solve(rhs);
