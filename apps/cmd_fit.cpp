@@ -51,6 +51,10 @@ int runFit(const FitArgs& a) {
   for (const auto& l : r.levels) levels.push_back(levelJson(l));
   j["levels"] = levels;
   j["final"] = levelJson(r.final);
+  j["uncovered_fraction"] = r.uncoveredFraction;
+  j["uncovered_distance_mm"] = r.uncoveredDistanceMm;
+  j["warnings"] = r.warnings;
+  for (const std::string& w : r.warnings) std::cerr << "carpus fit: warning: " << a.points << ": " << w << std::endl;
   writeSurface(a.output, r.surface);
   if (!a.report.empty()) writeFileAtomically(a.report, [&](std::ostream& os) { os << j.dump(2) << '\n'; });
   printJson(j);

@@ -638,6 +638,50 @@ int fitPatchesSeed(ManifoldSurface& S, const Eigen::MatrixX3d& D, const Projecti
   return static_cast<int>(std::count(fitted.begin(), fitted.end(), 1));
 }
 
+// Fraction of the surface's area (tessellation, 4 cells per quad side) farther than h from every data
+// point, through a grid of cells of size h over the data.
+double uncoveredAreaFraction(const ManifoldSurface& S, const Eigen::MatrixX3d& D, double h) {
+  const Tessellation T = tessellate(S, 4);
+  const Eigen::RowVector3d lo = D.colwise().minCoeff().array() - 2 * h;
+  auto cellOf = [&](const Eigen::RowVector3d& x) {
+    const Eigen::RowVector3d u = (x - lo) / h;
+    return Eigen::Vector3i(static_cast<int>(std::floor(u[0])), static_cast<int>(std::floor(u[1])),
+                           static_cast<int>(std::floor(u[2])));
+  };
+  auto key = [](const Eigen::Vector3i& c) {
+    return (static_cast<std::uint64_t>(c[0] & 0x1FFFFF) << 42) | (static_cast<std::uint64_t>(c[1] & 0x1FFFFF) << 21) |
+           static_cast<std::uint64_t>(c[2] & 0x1FFFFF);
+  };
+  std::vector<std::pair<std::uint64_t, int>> cells(static_cast<std::size_t>(D.rows()));
+  for (Eigen::Index i = 0; i < D.rows(); ++i) cells[i] = {key(cellOf(D.row(i))), static_cast<int>(i)};
+  std::sort(cells.begin(), cells.end());
+  const Eigen::Index nv = T.mesh.nVertices();
+  std::vector<char> covered(static_cast<std::size_t>(nv), 0);
+  tbb::parallel_for(Eigen::Index(0), nv, [&](Eigen::Index v) {
+    const Eigen::RowVector3d x = T.mesh.vertices.row(v);
+    const Eigen::Vector3i c = cellOf(x);
+    for (int dx = -1; dx <= 1 && !covered[v]; ++dx)
+      for (int dy = -1; dy <= 1 && !covered[v]; ++dy)
+        for (int dz = -1; dz <= 1 && !covered[v]; ++dz) {
+          const std::uint64_t k = key(c + Eigen::Vector3i(dx, dy, dz));
+          auto it = std::lower_bound(cells.begin(), cells.end(), std::make_pair(k, -1));
+          for (; it != cells.end() && it->first == k; ++it)
+            if ((D.row(it->second) - x).squaredNorm() <= h * h) {
+              covered[v] = 1;
+              break;
+            }
+        }
+  });
+  double total = 0, uncovered = 0;
+  for (const auto& f : T.mesh.faces) {
+    const Eigen::Vector3d a = T.mesh.vertices.row(f[0]), b = T.mesh.vertices.row(f[1]), c = T.mesh.vertices.row(f[2]);
+    const double A = 0.5 * (b - a).cross(c - a).norm();
+    total += A;
+    uncovered += A * static_cast<double>(3 - covered[f[0]] - covered[f[1]] - covered[f[2]]) / 3.0;
+  }
+  return total > 0 ? uncovered / total : 0.0;
+}
+
 }  // namespace
 
 FitOptions denseScanOptions() {
@@ -688,7 +732,7 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
   const double extent = (D.colwise().maxCoeff() - D.colwise().minCoeff()).norm();
   if (!(extent > 0)) CARPUS_THROW_INPUT("fit: all data points coincide");
 
-  FitResult res{ManifoldSurface::fromGenerator(generator, o.surface), Status::Success, {}, {}, {}, {}, {}, 0};
+  FitResult res{ManifoldSurface::fromGenerator(generator, o.surface), Status::Success, {}, {}, {}, {}, {}, 0, 0, {}, 0};
   ManifoldSurface& S = res.surface;
   auto report = [&](int level, int iterations, double seconds, const Projection& P) {
     LevelReport r = distanceStatistics(P.distance);
@@ -857,6 +901,21 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
   res.final.level = o.levels;
   res.distances = P.distance;
   res.feet = P.feet;
+  if (S.controlPoints().allFinite()) {
+    // 8% of the diagonal: more than the half-width of a cap parallel to CT slices 1 mm apart (the
+    // phantom torus's flat top, 9% of its surface, lies within 5% of the diagonal but not within 8%).
+    res.uncoveredDistanceMm = 0.08 * extent;
+    res.uncoveredFraction = uncoveredAreaFraction(S, D, res.uncoveredDistanceMm);
+    if (res.uncoveredFraction > 0.01) {
+      std::ostringstream os;
+      os.precision(3);
+      os << 100 * res.uncoveredFraction << "% of the fitted surface lies farther than " << res.uncoveredDistanceMm
+         << " mm from every data point: data are missing there, or the generator's topology (genus "
+         << generator.topology.genus() << ", " << generator.topology.nBoundaryLoops()
+         << " boundary loops) does not match the bone's";
+      res.warnings.push_back(os.str());
+    }
+  }
   res.seconds = secondsSince(t0);
   if (!S.controlPoints().allFinite()) {
     res.status = Status::NumericalIssue;

@@ -66,7 +66,9 @@ py::dict resultDict(const FitResult& r) {
   py::list levels;
   for (const auto& l : r.levels) levels.append(levelDict(l));
   return py::dict("status"_a = std::string(toString(r.status)), "message"_a = r.message, "levels"_a = levels,
-                  "final"_a = levelDict(r.final), "seconds"_a = r.seconds, "count"_a = r.distances.size());
+                  "final"_a = levelDict(r.final), "seconds"_a = r.seconds, "count"_a = r.distances.size(),
+                  "uncovered_fraction"_a = r.uncoveredFraction, "uncovered_distance_mm"_a = r.uncoveredDistanceMm,
+                  "warnings"_a = r.warnings);
 }
 
 py::dict landmarksDict(const std::vector<PhantomLandmark>& landmarks) {
@@ -124,9 +126,17 @@ void bindFit(py::module_& m) {
             return py::make_tuple(toArray(q), toArray(s), toArray(t));
           },
           "(quads (n,) int32, s (n,), t (n,)): the foot point of each data point on the surface.")
+      .def_readonly("uncovered_fraction", &FitResult::uncoveredFraction,
+                    "Fraction of the surface's area farther than uncovered_distance_mm from every data point.")
+      .def_readonly("uncovered_distance_mm", &FitResult::uncoveredDistanceMm,
+                    "5% of the data's bounding-box diagonal, mm.")
+      .def_readonly("warnings", &FitResult::warnings,
+                    "List of str: e.g. more than 2% of the surface far from the data (missing data, or a "
+                    "generator of the wrong topology).")
       .def_readonly("seconds", &FitResult::seconds, "Wall time of the fit, s.")
       .def("as_dict", &resultDict,
-           "Summary as a dict: status (str), message, levels (list of dicts), final (dict), seconds, count "
+           "Summary as a dict: status (str), message, levels (list of dicts), final (dict), seconds, count, "
+           "uncovered_fraction, uncovered_distance_mm, warnings "
            "(the layout of `carpus fit --report`).")
       .def("__repr__", [](const FitResult& r) {
         return detail::concat("carpus.fit.FitResult(status=", toString(r.status), ", rms_mm=", r.final.rmsMm,

@@ -74,6 +74,9 @@ def test_fit_phantom_lunate(lunate, lunate_points, lunate_fit):
     assert len(q) == len(lunate_points) and q.min() >= 0 and q.max() < r.surface.n_quads
     summary = r.as_dict()
     assert summary["status"] == "Success" and summary["final"]["rms_mm"] == r.final.rms_mm
+    # The matching generator covers the data: no warning.
+    assert r.uncovered_fraction < 0.01 and r.uncovered_distance_mm > 0.5 and r.warnings == []
+    assert summary["warnings"] == [] and summary["uncovered_fraction"] == r.uncovered_fraction
 
 
 def test_fit_seed_scheme_and_levels(lunate, lunate_points):

@@ -357,6 +357,16 @@ TEST_F(CliTest, PhantomFitDistancePipeline) {
   const json report = json::parse(readText(dir_ / "r.json"));
   for (const char* key : {"iterations", "seconds", "mean_mm", "rms_mm", "p95_mm", "max_mm", "ci95_mm"})
     EXPECT_TRUE(report["final"].contains(key)) << key;
+  // The matching generator covers the data: no part of the surface far from it, no warning.
+  EXPECT_LT(report["uncovered_fraction"].get<double>(), 0.01);
+  EXPECT_GT(report["uncovered_distance_mm"].get<double>(), 0.5);
+  EXPECT_TRUE(report["warnings"].empty()) << report["warnings"].dump();
+  // A genus-1 generator on the genus-0 lunate: a warning on stderr and in the report, exit 0.
+  const json wrong = carpusJson("fit ph/points.xyz -g " + kGenerators + "genus1.obj -o wrong.surface -q");
+  EXPECT_GT(wrong["uncovered_fraction"].get<double>(), 0.01);
+  ASSERT_EQ(wrong["warnings"].size(), 1u);
+  EXPECT_NE(wrong["warnings"][0].get<std::string>().find("topology (genus 1"), std::string::npos)
+      << wrong["warnings"][0].get<std::string>();
   const json d = carpusJson("distance lun.surface ph/points.xyz -o d.csv --threads 2");
   EXPECT_EQ(d["count"].get<int>(), ph["points"].get<int>());
   EXPECT_NEAR(d["mean_abs_mm"].get<double>(), mean, 1e-9);  // the same exact closest points as the fit's report

@@ -229,3 +229,35 @@ TEST(Fit, SpuriousInteriorPointsBarelyChangeTheError) {
   EXPECT_LT(twoB, 1.5 * twoA);
   EXPECT_LT(hausB, 1.5 * hausA);
 }
+
+// A generator of the wrong topology is flagged through the coverage of the surface by the data: the
+// torus generator on the (genus-0) scaphoid keeps a ring through the bone, the capsule (genus 0) on the
+// torus spans its hole. Measured: 4.2% and 13.5% of the surface farther than 8% of the data's diagonal
+// from every point; with the right generators 0.00% (CT slices 1 mm apart).
+TEST(Fit, WrongTopologyGeneratorIsFlaggedThroughTheCoverage) {
+  const std::string gen = std::string(CARPUS_SOURCE_DIR) + "/data/generators/";
+  const PhantomCase scaphoid = makeCase("scaphoid"), torus = makeCase("torus");
+  struct Run {
+    const char* what;
+    const Eigen::MatrixX3d* points;
+    Polyhedron generator;
+    bool wrong;
+  };
+  for (const Run& run : {Run{"scaphoid, own generator", &scaphoid.ct.points, scaphoid.generator, false},
+                         Run{"torus, own generator", &torus.ct.points, torus.generator, false},
+                         Run{"scaphoid, genus-1 generator", &scaphoid.ct.points, readPolyhedron(gen + "genus1.obj"), true},
+                         Run{"torus, genus-0 capsule", &torus.ct.points, readPolyhedron(gen + "capsule.obj"), true}}) {
+    const FitResult r = fitSurface(*run.points, run.generator);
+    std::printf("%s: %.2f%% of the surface farther than %.2f mm from the data, mean %.4f mm\n", run.what,
+                100 * r.uncoveredFraction, r.uncoveredDistanceMm, r.final.meanMm);
+    EXPECT_GT(r.uncoveredDistanceMm, 0) << run.what;
+    if (run.wrong) {
+      EXPECT_GT(r.uncoveredFraction, 0.02) << run.what;  // the warning's threshold is 1%
+      ASSERT_EQ(r.warnings.size(), 1u) << run.what;
+      EXPECT_THAT(r.warnings[0], HasSubstr("topology (genus " + std::to_string(run.generator.topology.genus())));
+    } else {
+      EXPECT_LT(r.uncoveredFraction, 0.002) << run.what;
+      EXPECT_TRUE(r.warnings.empty()) << run.what << ": " << (r.warnings.empty() ? "" : r.warnings[0]);
+    }
+  }
+}

@@ -83,6 +83,13 @@ struct FitResult {
   LevelReport final;
   Eigen::VectorXd distances;         ///< unsigned data-to-surface distance per point (mm)
   std::vector<SurfacePoint> feet;    ///< foot point per data point
+  /// Surface-to-data coverage: the fraction of the fitted surface's area farther than
+  /// `uncoveredDistanceMm` (8% of the data's bounding-box diagonal) from every data point. More than 1%
+  /// adds a warning: data are missing there, or the generator has the wrong topology (a genus-1
+  /// generator on a genus-0 bone keeps a ring through the bone; a genus-0 one on a ring spans its hole).
+  double uncoveredFraction = 0;
+  double uncoveredDistanceMm = 0;
+  std::vector<std::string> warnings;
   double seconds = 0;
 };
 
