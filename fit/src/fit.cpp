@@ -81,6 +81,61 @@ Eigen::VectorXd tukeyWeights(const Eigen::VectorXd& r, double c, double minSigma
   return w;
 }
 
+// Data points binned in cubic cells of size h (21 bits per cell coordinate, counted from one cell below
+// the data's minimum, so every neighbour of an occupied cell has non-negative coordinates): the points
+// sorted by cell, one entry per occupied cell. Shared by the coherent residuals and the coverage check.
+struct CellGrid {
+  Eigen::RowVector3d lo;
+  double h = 1;
+  std::vector<std::pair<std::uint64_t, int>> byCell;  // (cell key, point), sorted
+  std::vector<std::uint64_t> keys;                    // occupied cells, sorted
+  std::vector<std::size_t> start;                     // keys.size() + 1 offsets into byCell
+
+  CellGrid(const Eigen::MatrixX3d& D, double cell) : lo(D.colwise().minCoeff()) {
+    const double ext = (D.colwise().maxCoeff() - lo).maxCoeff();
+    h = std::max(cell, ext / double(1 << 20));
+    byCell.resize(static_cast<std::size_t>(D.rows()));
+    for (Eigen::Index i = 0; i < D.rows(); ++i) byCell[i] = {key(cellOf(D.row(i))), static_cast<int>(i)};
+    std::sort(byCell.begin(), byCell.end());
+    for (std::size_t a = 0; a < byCell.size(); ++a)
+      if (a == 0 || byCell[a].first != byCell[a - 1].first) {
+        keys.push_back(byCell[a].first);
+        start.push_back(a);
+      }
+    start.push_back(byCell.size());
+  }
+  Eigen::Vector3i cellOf(const Eigen::RowVector3d& x) const {
+    const Eigen::RowVector3d u = (x - lo) / h;
+    return Eigen::Vector3i(static_cast<int>(std::floor(u[0])) + 1, static_cast<int>(std::floor(u[1])) + 1,
+                           static_cast<int>(std::floor(u[2])) + 1);
+  }
+  static std::uint64_t key(const Eigen::Vector3i& c) {
+    const std::uint64_t m = (std::uint64_t(1) << 21) - 1;
+    return ((static_cast<std::uint64_t>(c[0]) & m) << 42) | ((static_cast<std::uint64_t>(c[1]) & m) << 21) |
+           (static_cast<std::uint64_t>(c[2]) & m);
+  }
+  /// Index of the occupied cell c, or -1 (also for cells outside the grid's range).
+  int find(const Eigen::Vector3i& c) const {
+    if (c.minCoeff() < 0 || c.maxCoeff() >= (1 << 21)) return -1;
+    const auto it = std::lower_bound(keys.begin(), keys.end(), key(c));
+    return it != keys.end() && *it == key(c) ? static_cast<int>(it - keys.begin()) : -1;
+  }
+  /// Calls f(point) for the points of the 3x3x3 block around cell c until f returns true; returns
+  /// whether it did.
+  template <class F>
+  bool anyInBlock(const Eigen::Vector3i& c, F&& f) const {
+    for (int dx = -1; dx <= 1; ++dx)
+      for (int dy = -1; dy <= 1; ++dy)
+        for (int dz = -1; dz <= 1; ++dz) {
+          const int k = find(c + Eigen::Vector3i(dx, dy, dz));
+          if (k < 0) continue;
+          for (std::size_t a = start[k]; a < start[k + 1]; ++a)
+            if (f(byCell[a].second)) return true;
+        }
+    return false;
+  }
+};
+
 // The data points of each point's neighbourhood: the 3x3x3 block of grid cells of size h around its
 // cell (one list per occupied cell, shared by the points in it).
 struct CellNeighbourhoods {
@@ -90,43 +145,17 @@ struct CellNeighbourhoods {
 
 CellNeighbourhoods cellNeighbourhoods(const Eigen::MatrixX3d& D, double h) {
   CellNeighbourhoods N;
-  const Eigen::Index n = D.rows();
-  if (n == 0) return N;
-  const Eigen::RowVector3d lo = D.colwise().minCoeff();
-  const double ext = (D.colwise().maxCoeff() - lo).maxCoeff();
-  h = std::max(h, ext / double(1 << 20));  // 21 bits per coordinate in the key
-  auto key = [](std::uint64_t x, std::uint64_t y, std::uint64_t z) { return (x << 42) | (y << 21) | z; };
-  std::vector<std::pair<std::uint64_t, int>> byCell(static_cast<std::size_t>(n));
-  for (Eigen::Index i = 0; i < n; ++i) {
-    const Eigen::RowVector3d u = (D.row(i) - lo) / h;  // cell coordinates start at 1: neighbours stay >= 0
-    byCell[i] = {key(static_cast<std::uint64_t>(u[0]) + 1, static_cast<std::uint64_t>(u[1]) + 1,
-                     static_cast<std::uint64_t>(u[2]) + 1),
-                 static_cast<int>(i)};
-  }
-  std::sort(byCell.begin(), byCell.end());
-  std::vector<std::uint64_t> keys;
-  std::vector<std::size_t> start;
-  N.cellOf.resize(static_cast<std::size_t>(n));
-  for (std::size_t a = 0; a < byCell.size(); ++a) {
-    if (a == 0 || byCell[a].first != byCell[a - 1].first) {
-      keys.push_back(byCell[a].first);
-      start.push_back(a);
-    }
-    N.cellOf[byCell[a].second] = static_cast<int>(keys.size()) - 1;
-  }
-  start.push_back(byCell.size());
-  N.members.resize(keys.size());
-  const std::uint64_t m21 = (std::uint64_t(1) << 21) - 1;
-  tbb::parallel_for(std::size_t(0), keys.size(), [&](std::size_t c) {
-    const std::uint64_t x = keys[c] >> 42, y = (keys[c] >> 21) & m21, z = keys[c] & m21;
-    for (std::uint64_t dx = 0; dx < 3; ++dx)
-      for (std::uint64_t dy = 0; dy < 3; ++dy)
-        for (std::uint64_t dz = 0; dz < 3; ++dz) {
-          const auto it = std::lower_bound(keys.begin(), keys.end(), key(x + dx - 1, y + dy - 1, z + dz - 1));
-          if (it == keys.end() || *it != key(x + dx - 1, y + dy - 1, z + dz - 1)) continue;
-          const std::size_t k = static_cast<std::size_t>(it - keys.begin());
-          for (std::size_t a = start[k]; a < start[k + 1]; ++a) N.members[c].push_back(byCell[a].second);
-        }
+  if (D.rows() == 0) return N;
+  const CellGrid grid(D, h);
+  N.cellOf.resize(static_cast<std::size_t>(D.rows()));
+  for (std::size_t k = 0; k < grid.keys.size(); ++k)
+    for (std::size_t a = grid.start[k]; a < grid.start[k + 1]; ++a) N.cellOf[grid.byCell[a].second] = static_cast<int>(k);
+  N.members.resize(grid.keys.size());
+  tbb::parallel_for(std::size_t(0), grid.keys.size(), [&](std::size_t c) {
+    grid.anyInBlock(grid.cellOf(D.row(grid.byCell[grid.start[c]].second)), [&](int i) {
+      N.members[c].push_back(i);
+      return false;
+    });
   });
   return N;
 }
@@ -642,35 +671,12 @@ int fitPatchesSeed(ManifoldSurface& S, const Eigen::MatrixX3d& D, const Projecti
 // point, through a grid of cells of size h over the data.
 double uncoveredAreaFraction(const ManifoldSurface& S, const Eigen::MatrixX3d& D, double h) {
   const Tessellation T = tessellate(S, 4);
-  const Eigen::RowVector3d lo = D.colwise().minCoeff().array() - 2 * h;
-  auto cellOf = [&](const Eigen::RowVector3d& x) {
-    const Eigen::RowVector3d u = (x - lo) / h;
-    return Eigen::Vector3i(static_cast<int>(std::floor(u[0])), static_cast<int>(std::floor(u[1])),
-                           static_cast<int>(std::floor(u[2])));
-  };
-  auto key = [](const Eigen::Vector3i& c) {
-    return (static_cast<std::uint64_t>(c[0] & 0x1FFFFF) << 42) | (static_cast<std::uint64_t>(c[1] & 0x1FFFFF) << 21) |
-           static_cast<std::uint64_t>(c[2] & 0x1FFFFF);
-  };
-  std::vector<std::pair<std::uint64_t, int>> cells(static_cast<std::size_t>(D.rows()));
-  for (Eigen::Index i = 0; i < D.rows(); ++i) cells[i] = {key(cellOf(D.row(i))), static_cast<int>(i)};
-  std::sort(cells.begin(), cells.end());
+  const CellGrid grid(D, h);
   const Eigen::Index nv = T.mesh.nVertices();
   std::vector<char> covered(static_cast<std::size_t>(nv), 0);
   tbb::parallel_for(Eigen::Index(0), nv, [&](Eigen::Index v) {
     const Eigen::RowVector3d x = T.mesh.vertices.row(v);
-    const Eigen::Vector3i c = cellOf(x);
-    for (int dx = -1; dx <= 1 && !covered[v]; ++dx)
-      for (int dy = -1; dy <= 1 && !covered[v]; ++dy)
-        for (int dz = -1; dz <= 1 && !covered[v]; ++dz) {
-          const std::uint64_t k = key(c + Eigen::Vector3i(dx, dy, dz));
-          auto it = std::lower_bound(cells.begin(), cells.end(), std::make_pair(k, -1));
-          for (; it != cells.end() && it->first == k; ++it)
-            if ((D.row(it->second) - x).squaredNorm() <= h * h) {
-              covered[v] = 1;
-              break;
-            }
-        }
+    covered[v] = grid.anyInBlock(grid.cellOf(x), [&](int i) { return (D.row(i) - x).squaredNorm() <= h * h; });
   });
   double total = 0, uncovered = 0;
   for (const auto& f : T.mesh.faces) {
