@@ -347,6 +347,12 @@ ShapeDef triquetrum(Params& P) {
   const Eigen::Vector3d cr(rcx, 0, 0), cu(ucx, 0, ucz);
   s.unite.push_back(ellipsoid(cr, {rx, ry, rz}));
   s.unite.push_back(ellipsoid(cu, {ux, uy, uz}));
+  // The dorsal ridge (ligament attachments) runs radio-ulnarly; without it the two lobes are nearly
+  // bodies of revolution about x and a rotation about x would barely change the surface.
+  const double dh = P("dorsal_ridge_height", 1.4);
+  if (dh > 0)
+    s.unite.push_back(ellipsoid(Eigen::Vector3d(P("dorsal_ridge_center_x", -1.8), ry - 0.9, P("dorsal_ridge_center_z", 0.6)),
+                                {P("dorsal_ridge_half_length", 3.5), dh, P("dorsal_ridge_half_width", 1.5)}));
   const Eigen::Vector3d mid = 0.5 * (cr + cu);
   s.landmarks = {{"radial_facet", cr, Eigen::Vector3d::UnitX()},
                  {"ulnar_tip", cu, -Eigen::Vector3d::UnitX()},
@@ -375,6 +381,12 @@ ShapeDef pisiform(Params& P) {
   const Eigen::Vector3d cb = Eigen::Vector3d::Zero(), ct(0, ty, tz);
   s.unite.push_back(ellipsoid(cb, {bx, by, bz}));
   s.unite.push_back(ellipsoid(ct, {tr, tr, tr}));
+  // A palmar crest running proximo-distally, off the midline (the flexor carpi ulnaris insertion),
+  // so that a rotation about the long axis changes the surface.
+  const double ch = P("palmar_crest_height", 1.7);
+  if (ch > 0)
+    s.unite.push_back(ellipsoid(Eigen::Vector3d(P("palmar_crest_center_x", 1.6), -by + 0.8, P("palmar_crest_center_z", -0.5)),
+                                {P("palmar_crest_half_width", 1.4), ch, P("palmar_crest_half_length", 3.2)}));
   s.landmarks = {{"proximal_pole", cb, -Eigen::Vector3d::UnitZ()},
                  {"distal_tip", ct, Eigen::Vector3d(0, -0.3, 1).normalized()},
                  {"triquetral_facet", cb, Eigen::Vector3d::UnitY()},
@@ -427,12 +439,19 @@ ShapeDef trapezoid(Params& P) {
   const double py = P("palmar_half_depth", 3.6);
   const double pz = P("palmar_half_height", 4.0);
   const double pcy = P("palmar_center_y", -3.0);
+  const double pcx = P("palmar_center_x", 0.8);
   const double k = P("blend", 1.0);
   ShapeDef s;
   s.kUnion = k;
-  const Eigen::Vector3d cd(0, dcy, 0), cp(0, pcy, 0);
+  const Eigen::Vector3d cd(0, dcy, 0), cp(pcx, pcy, 0);
   s.unite.push_back(ellipsoid(cd, {dx, dy, dz}));
   s.unite.push_back(ellipsoid(cp, {px, py, pz}));
+  // A dorsal ridge running radio-ulnarly on the radial half: the dorsal body alone is a body of
+  // revolution about the dorso-palmar axis (dx == dz), so a rotation about it would be invisible.
+  const double rh = P("dorsal_ridge_height", 1.8);
+  if (rh > 0)
+    s.unite.push_back(ellipsoid(Eigen::Vector3d(P("dorsal_ridge_center_x", 2.0), dcy + dy - 0.9, P("dorsal_ridge_center_z", 1.2)),
+                                {P("dorsal_ridge_half_length", 3.0), rh, P("dorsal_ridge_half_width", 1.5)}));
   const Eigen::Vector3d mid = 0.5 * (cd + cp);
   s.landmarks = {{"dorsal_side", cd, Eigen::Vector3d::UnitY()},
                  {"palmar_tip", cp, -Eigen::Vector3d::UnitY()},

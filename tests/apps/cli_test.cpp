@@ -304,6 +304,21 @@ TEST_F(CliTest, HelpForEveryCommand) {
     EXPECT_NE(r.out.find(name), std::string::npos) << name;
 }
 
+// The whole demo (all ten positions, as `carpus demo` runs by default): every bone in every
+// position within 0.5 degree and 0.2 mm of the phantom's motion (issue #6). Left out of the
+// sanitizer run (docs/reliability.md); the test above runs the same pipeline there.
+TEST_F(CliTest, DemoRecoversThePhantomMotionInAllTenPositions) {
+  const CliRun r = carpus("demo -o demo-all --no-pictures -q");
+  ASSERT_EQ(r.code, 0) << r.err;
+  const json summary = json::parse(readText(dir_ / "demo-all" / "summary.json"));
+  ASSERT_EQ(summary["pose_errors"]["per_bone"].size(), 9u * 15u);
+  for (const auto& e : summary["pose_errors"]["per_bone"]) {
+    EXPECT_LT(e["rotation_deg"].get<double>(), 0.5) << e["bone"] << " " << e["position"];
+    EXPECT_LT(e["translation_mm"].get<double>(), 0.2) << e["bone"] << " " << e["position"];
+  }
+  EXPECT_EQ(summary["results"].size(), 10u * summary["pairs"].size());
+}
+
 TEST_F(CliTest, DemoRunsTheWristPipelineAndRecoversThePhantomMotion) {
   const CliRun r = carpus("demo -o demo-out --positions 3 -q");
   ASSERT_EQ(r.code, 0) << r.err;
@@ -320,17 +335,16 @@ TEST_F(CliTest, DemoRunsTheWristPipelineAndRecoversThePhantomMotion) {
     ASSERT_EQ(res["contacts"].size(), 2u);
     EXPECT_EQ(res["contacts"][0]["threshold_mm"], 1.0);
     ASSERT_TRUE(res["min_distance_mm"].is_number()) << res["pair"];
-    // The phantom's joint spaces are >= 0.3 mm (1-2.4 mm at neutral); the fitted bones differ by their fit error.
+    // The phantom's joint spaces are >= 0.3 mm (1-2.2 mm at neutral); the fitted bones differ by their fit error.
     EXPECT_GT(res["min_distance_mm"].get<double>(), -0.15) << res["position"] << res["pair"];
     EXPECT_LT(res["min_distance_mm"].get<double>(), 5.0) << res["position"] << res["pair"];
   }
-  // Recovered poses against the phantom's truth: translation (at the bone centroid) within 0.2 mm
-  // and rotation within 1 degree for every bone (issue #6 asks 0.5 degree: the small, rounded
-  // trapezoid, triquetrum and pisiform reach 0.8-0.9 degree; see docs/cli.md).
+  // Recovered poses against the phantom's truth (issue #6): translation (at the bone centroid) within
+  // 0.2 mm and rotation within 0.5 degree for every bone (docs/cli.md, "demo").
   EXPECT_LT(summary["pose_errors"]["max_translation_mm"].get<double>(), 0.2);
-  EXPECT_LT(summary["pose_errors"]["max_rotation_deg"].get<double>(), 1.0);
+  EXPECT_LT(summary["pose_errors"]["max_rotation_deg"].get<double>(), 0.5);
   for (const auto& e : summary["pose_errors"]["per_bone"])
-    EXPECT_LT(e["rotation_deg"].get<double>(), 1.0) << e["bone"] << " " << e["position"];
+    EXPECT_LT(e["rotation_deg"].get<double>(), 0.5) << e["bone"] << " " << e["position"];
   // The capitate follows the hand: its ISB flexion angle equals the phantom's hand flexion.
   for (const auto& k : summary["kinematics"])
     EXPECT_NEAR(k["capitate_angles_deg"]["flexion"].get<double>(), k["phantom_flexion_deg"].get<double>(), 1.0)

@@ -1,5 +1,6 @@
 #include <gtest/gtest.h>
 
+#include <Eigen/Eigenvalues>
 #include <Eigen/Geometry>
 #include <cmath>
 #include <filesystem>
@@ -276,6 +277,70 @@ TEST(PhantomTruthMesh, ManifoldWithTheRightTopologyOnTheSurface) {
         if (P.topology.isBoundaryVertex(v)) EXPECT_EQ(M.vertices(v, 2), s.cutHeight());
     }
   }
+}
+
+
+// A rigid registration can only recover a rotation that changes the surface: for a small rotation w
+// about the centroid c (and a translation u) the normal displacement at x is w.((x - c) x n) + u.n.
+// The weakest direction of its area-weighted second moment, translation eliminated, gives the RMS
+// normal displacement per radian of the least visible rotation; returned relative to the RMS radius.
+namespace {
+double leastVisibleRotation(const PolygonMesh& M) {
+  double area = 0, radius2 = 0;
+  Eigen::Vector3d c = Eigen::Vector3d::Zero();
+  for (const auto& f : M.faces) {
+    const Eigen::Vector3d a = row(M.vertices, f[0]), b = row(M.vertices, f[1]), d = row(M.vertices, f[2]);
+    const double A = 0.5 * (b - a).cross(d - a).norm();
+    area += A;
+    c += A * (a + b + d) / 3;
+  }
+  c /= area;
+  Eigen::Matrix<double, 6, 6> info = Eigen::Matrix<double, 6, 6>::Zero();
+  for (const auto& f : M.faces) {
+    const Eigen::Vector3d a = row(M.vertices, f[0]), b = row(M.vertices, f[1]), d = row(M.vertices, f[2]);
+    const Eigen::Vector3d cr = (b - a).cross(d - a), x = (a + b + d) / 3 - c;
+    const double A = 0.5 * cr.norm();
+    if (A <= 0) continue;
+    Eigen::Matrix<double, 6, 1> j;
+    j << x.cross(cr / (2 * A)), cr / (2 * A);
+    info += A * j * j.transpose();
+    radius2 += A * x.squaredNorm();
+  }
+  info /= area;
+  const Eigen::Matrix3d rot = info.topLeftCorner<3, 3>() - info.topRightCorner<3, 3>() *
+                                                               info.bottomRightCorner<3, 3>().inverse() *
+                                                               info.bottomLeftCorner<3, 3>();
+  const double weakest = std::max(0.0, Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(rot).eigenvalues()(0));
+  return std::sqrt(weakest) / std::sqrt(radius2 / area);
+}
+}  // namespace
+
+// The torus (a body of revolution) has no visible rotation about its axis; every bone shape must
+// have one of at least 5% of its RMS radius. The real carpal bones have 16-32% (next test); the
+// demo's pose errors reached 1.3 degrees on the former trapezoid at 2.4% (docs/cli.md, "demo").
+TEST(PhantomTruthMesh, EveryRotationOfABoneShapeChangesItsSurface) {
+  for (const PhantomShape& s : allShapes()) {
+    const double r = leastVisibleRotation(truthMesh(s, 0.3));
+    if (s.name() == "torus")
+      EXPECT_LT(r, 0.02) << s.name();
+    else
+      EXPECT_GT(r, 0.05) << s.name() << ": RMS normal displacement per radian of its least visible rotation, "
+                         << "relative to its RMS radius";
+  }
+}
+
+TEST(PhantomTruthMesh, RealCarpalBonesAreFarFromBodiesOfRevolution) {
+  const std::string dir = std::string(CARPUS_SHARED_DATA_DIR) + "/manske-carpal/";
+  if (!std::filesystem::exists(dir)) GTEST_SKIP() << "real bone data not found at " << dir << " (../shared/data absent)";
+  int n = 0;
+  for (const auto& e : std::filesystem::directory_iterator(dir)) {
+    if (e.path().extension() != ".vtk") continue;
+    const double r = leastVisibleRotation(readMesh(e.path().string()));
+    EXPECT_GT(r, 0.15) << e.path().filename();
+    EXPECT_LT(r, 0.35) << e.path().filename();
+    ++n;
+  }
+  EXPECT_EQ(n, 10);
 }
 
 TEST(PhantomTruthMesh, EnclosedVolumeConvergesWithSpacing) {
