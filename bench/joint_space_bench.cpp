@@ -41,6 +41,7 @@ ca::Scene wristScene(bool smooth) {
       // fit and write them there (repeated runs skip the fits; the timed stage is the same).
       const char* cache = std::getenv("CARPUS_BENCH_CACHE");
       const std::string cached = cache ? std::string(cache) + "/" + w.bones[b].name + ".surface" : std::string();
+      if (cache) std::filesystem::create_directories(cache);
       if (cache && std::filesystem::exists(cached)) {
         bones[b] = ca::Bone::fromSurface(w.bones[b].name, readSurface(cached));
         return;
@@ -96,6 +97,10 @@ void run(benchmark::State& state, bool smooth) {
   state.counters["samples_per_bone"] = static_cast<double>(samples) / static_cast<double>(s.bones.size());
   state.counters["queried"] = static_cast<double>(a.samples);
   state.counters["within_cutoff"] = static_cast<double>(a.nearSamples);
+  state.counters["map_cpu_s"] = a.mapCpuSeconds;
+  state.counters["contact_cpu_s"] = a.contactCpuSeconds;
+  state.counters["target_cpu_s"] = a.targetCpuSeconds;
+  state.counters["pair_cpu_s"] = a.closestPairCpuSeconds;
   state.counters["ms_per_pair_position"] = 1e3 * a.seconds / static_cast<double>(a.results.size());
 }
 

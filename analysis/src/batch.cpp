@@ -3,6 +3,7 @@
 #include <tbb/parallel_for.h>
 #include <tbb/task_arena.h>
 
+#include <array>
 #include <atomic>
 #include <chrono>
 #include <mutex>
@@ -68,6 +69,7 @@ SceneAnalysis analyzeScene(const Scene& scene, const AnalysisOptions& options) {
   const int total = np * nk;
   out.results.resize(static_cast<std::size_t>(total));
   std::vector<long long> near(static_cast<std::size_t>(total), 0);
+  std::vector<std::array<double, 4>> stageSeconds(static_cast<std::size_t>(total), {0, 0, 0, 0});
   std::atomic<int> done{0};
   std::mutex progressMutex;
   parallelTasks(total, options.threads, [&](int task) {
@@ -79,12 +81,21 @@ SceneAnalysis analyzeScene(const Scene& scene, const AnalysisOptions& options) {
     o.alongNormal = scene.alongNormal;
     o.threads = 1;
     o.warmStarts = options.warmStarts;
+    auto& stage = stageSeconds[static_cast<std::size_t>(task)];
+    auto ts = std::chrono::steady_clock::now();
+    auto lap = [&](int k) {
+      const auto now = std::chrono::steady_clock::now();
+      stage[k] += std::chrono::duration<double>(now - ts).count();
+      ts = now;
+    };
     auto map = std::make_shared<DistanceMap>(distanceMap(A, {B}, o));
+    lap(0);
     PairResult& r = out.results[task];
     r.position = p;
     r.a = a;
     r.b = b;
     r.minimum = closestPair(A, B, *map);
+    lap(1);
     r.penetrating = map->penetrating;
     near[task] = (map->nearest.array() >= 0).count();
     const RigidTransform toA = A.pose.inverse();
@@ -93,7 +104,9 @@ SceneAnalysis analyzeScene(const Scene& scene, const AnalysisOptions& options) {
       r.contacts.push_back(field.region(t));
       r.centroidsInA.push_back(r.contacts.back().area > 0 ? toA.apply(r.contacts.back().centroid) : Eigen::Vector3d::Zero());
     }
+    lap(2);
     if (scene.targetArea) r.targetThreshold = field.thresholdForArea(*scene.targetArea);
+    lap(3);
     if (options.keepMaps) r.map = std::move(map);
     const int d = ++done;
     if (options.progress) {
@@ -103,6 +116,12 @@ SceneAnalysis analyzeScene(const Scene& scene, const AnalysisOptions& options) {
   });
   out.seconds = since(t0);
   for (long long n : near) out.nearSamples += n;
+  for (const auto& st : stageSeconds) {
+    out.mapCpuSeconds += st[0];
+    out.closestPairCpuSeconds += st[1];
+    out.contactCpuSeconds += st[2];
+    out.targetCpuSeconds += st[3];
+  }
   for (const auto& [a, b] : out.pairs) out.samples += static_cast<long long>(np) * scene.bones[a].samples().rows();
   return out;
 }

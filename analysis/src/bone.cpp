@@ -219,6 +219,7 @@ std::optional<BoneFoot> Bone::closestPoint(const Eigen::Vector3d& x, double maxD
     // Cheap rejections first: the padded box, then the sample triangles within the padded radius.
     if (m.bounds.exteriorDistance(x) > maxDistance) return std::nullopt;
     if (!m.cull->anyWithin(x, maxDistance + m.cullError)) return std::nullopt;
+    if (!m.query->mayBeWithin(x, maxDistance)) return std::nullopt;
   }
   const ClosestPoint c = m.query->closestPoint(x);
   if (c.distance > maxDistance) return std::nullopt;
@@ -238,7 +239,7 @@ std::optional<BoneFoot> Bone::closestPointSeeded(const Eigen::Vector3d& x, doubl
   if (std::isfinite(maxDistance)) {
     if (m.lowerBound(x) > maxDistance) return std::nullopt;
     if (m.bounds.exteriorDistance(x) > maxDistance) return std::nullopt;
-    if (!m.cull->anyWithin(x, maxDistance + m.cullError)) return std::nullopt;
+    if (!m.query->mayBeWithin(x, maxDistance)) return std::nullopt;
   }
   const BoneFoot f = fromClosest(m.query->closestPointSeeded(x, seed.site));
   if (exact) *exact = f;

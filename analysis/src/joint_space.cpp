@@ -2,6 +2,7 @@
 
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdint>
 #include <unordered_map>
@@ -290,6 +291,14 @@ struct ContactField::Impl {
   mutable std::unordered_map<std::uint64_t, double> midpoints;
   mutable int queries = 0;
   std::vector<std::pair<double, int>> byMin;  // (smallest vertex value, triangle), ascending
+  // Area-only evaluation (thresholdForArea): per triangle of byMin, its area and, once it has been
+  // crossed by an iso-line, the quadratic's values at the sub-grid nodes.
+  static constexpr int kSub = 8;  // sub-grid per side, as region()
+  static constexpr int kNodes = (kSub + 1) * (kSub + 2) / 2;
+  static int node(int a, int b) { return a * (kSub + 1) - a * (a - 1) / 2 + b; }  // a + b <= kSub
+  std::vector<double> byMinArea;
+  mutable std::vector<int> nodeSlot;               // per byMin entry: index into nodeValues, -1 if none yet
+  mutable std::vector<std::array<double, kNodes>> nodeValues;
 
   double value(int i) const {
     const double d = map->distance[i];
@@ -321,6 +330,64 @@ struct ContactField::Impl {
   }
 };
 
+namespace {
+// Area fraction of a triangle where the linear interpolant of the vertex values v is <= 0.
+double belowFraction(double v0, double v1, double v2) {
+  if (v0 > v1) std::swap(v0, v1);
+  if (v1 > v2) std::swap(v1, v2);
+  if (v0 > v1) std::swap(v0, v1);
+  if (v2 <= 0) return 1;
+  if (v0 > 0) return 0;
+  if (v1 > 0) return v0 * v0 / ((v0 - v1) * (v0 - v2));  // one vertex below: a corner triangle
+  return 1 - v2 * v2 / ((v2 - v0) * (v2 - v1));         // one vertex above
+}
+}  // namespace
+
+double ContactField::areaBelow(double threshold) const {
+  const Impl& m = *impl_;
+  const Eigen::MatrixX3i& F = m.A.bone->triangles();
+  constexpr int N = Impl::kSub;
+  double area = 0;
+  for (std::size_t e = 0; e < m.byMin.size(); ++e) {
+    const auto& [lo, fi] = m.byMin[e];
+    if (lo > threshold) break;
+    const int i0 = F(fi, 0), i1 = F(fi, 1), i2 = F(fi, 2);
+    const double d0 = m.value(i0), d1 = m.value(i1), d2 = m.value(i2);
+    const double A = m.byMinArea[e];
+    const bool far = !std::isfinite(m.map->distance[i0]) || !std::isfinite(m.map->distance[i1]) ||
+                     !std::isfinite(m.map->distance[i2]);
+    if (std::max({d0, d1, d2}) <= threshold || far) {
+      area += A * belowFraction(d0 - threshold, d1 - threshold, d2 - threshold);
+      continue;
+    }
+    int& slot = m.nodeSlot[e];
+    if (slot < 0) {
+      const double m01 = m.midpoint(i0, i1), m12 = m.midpoint(i1, i2), m20 = m.midpoint(i2, i0);
+      std::array<double, Impl::kNodes> v;
+      for (int a = 0; a <= N; ++a)
+        for (int b = 0; a + b <= N; ++b) {
+          const double l1 = static_cast<double>(a) / N, l2 = static_cast<double>(b) / N, l0 = 1 - l1 - l2;
+          v[Impl::node(a, b)] = d0 * l0 * (2 * l0 - 1) + d1 * l1 * (2 * l1 - 1) + d2 * l2 * (2 * l2 - 1) +
+                                4 * (m01 * l0 * l1 + m12 * l1 * l2 + m20 * l2 * l0);
+        }
+      slot = static_cast<int>(m.nodeValues.size());
+      m.nodeValues.push_back(v);
+    }
+    const auto& v = m.nodeValues[static_cast<std::size_t>(slot)];
+    double frac = 0;
+    for (int a = 0; a < N; ++a)
+      for (int b = 0; a + b < N; ++b) {
+        frac += belowFraction(v[Impl::node(a, b)] - threshold, v[Impl::node(a + 1, b)] - threshold,
+                              v[Impl::node(a, b + 1)] - threshold);
+        if (a + b + 1 < N)
+          frac += belowFraction(v[Impl::node(a + 1, b)] - threshold, v[Impl::node(a + 1, b + 1)] - threshold,
+                                v[Impl::node(a, b + 1)] - threshold);
+      }
+    area += A * frac / (N * N);  // the N^2 sub-triangles of a planar triangle have equal areas
+  }
+  return area;
+}
+
 ContactField::ContactField(const PosedBone& A, const PosedBone& B, const DistanceMap& map) : impl_(std::make_unique<Impl>()) {
   if (!A.bone || !B.bone) CARPUS_THROW_INPUT("contact field: a null bone");
   if (map.distance.size() != A.bone->samples().rows() || map.points.rows() != map.distance.size())
@@ -338,6 +405,12 @@ ContactField::ContactField(const PosedBone& A, const PosedBone& B, const Distanc
     if (lo < impl_->farValue) impl_->byMin.emplace_back(lo, static_cast<int>(f));
   }
   std::sort(impl_->byMin.begin(), impl_->byMin.end());
+  const Eigen::MatrixX3d& V = map.points;
+  impl_->byMinArea.reserve(impl_->byMin.size());
+  for (const auto& [lo, f] : impl_->byMin)
+    impl_->byMinArea.push_back(
+        0.5 * (V.row(F(f, 1)) - V.row(F(f, 0))).cross(V.row(F(f, 2)) - V.row(F(f, 0))).norm());
+  impl_->nodeSlot.assign(impl_->byMin.size(), -1);
 }
 
 ContactField::~ContactField() = default;
@@ -413,16 +486,32 @@ std::optional<double> ContactField::thresholdForArea(double targetArea, double l
   if (hi >= impl_->farValue)
     CARPUS_THROW_INPUT("threshold for a contact area: the interval end ", hi, " mm must be below the distance map's cut-off ",
                        impl_->farValue, " mm");
-  if (region(hi).area < targetArea) return std::nullopt;
-  if (region(lo).area >= targetArea) return lo;
+  // A ladder of thirds of the interval narrows the bracket first, so that the iso-lines beyond the
+  // answer (and their edge-midpoint queries) are never refined; the answer does not depend on
+  // earlier calls (only the cache of midpoint distances does).
+  double a = lo, b = hi, fa = areaBelow(lo) - targetArea, fb = 0;
+  if (fa >= 0) return lo;
+  bool reachable = false;
+  for (int k = 1; k <= 3 && !reachable; ++k) {
+    const double t = k == 3 ? hi : lo + (hi - lo) * k / 3.0;
+    const double ft = areaBelow(t) - targetArea;
+    if (ft >= 0) {
+      b = t;
+      fb = ft;
+      reachable = true;
+    } else {
+      a = t;
+      fa = ft;
+    }
+  }
+  if (!reachable) return std::nullopt;
   // The area is continuous and non-decreasing in the threshold: safeguarded secant (regula falsi
-  // with the Illinois modification) on the bracket, to 1e-6 mm; a few region evaluations.
-  double a = lo, b = hi, fa = region(a).area - targetArea, fb = region(b).area - targetArea;
+  // with the Illinois modification) on the bracket [a, b], to 1e-6 mm; a few area evaluations.
   int side = 0;
   for (int it = 0; it < 100 && b - a > 1e-6; ++it) {
     double c = fb != fa ? b - fb * (b - a) / (fb - fa) : 0.5 * (a + b);
     if (!(c > a && c < b)) c = 0.5 * (a + b);
-    const double fc = region(c).area - targetArea;
+    const double fc = areaBelow(c) - targetArea;
     if (fc == 0) return c;
     if ((fc < 0) == (fa < 0)) {
       a = c;

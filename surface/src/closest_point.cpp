@@ -171,6 +171,35 @@ bool pointQueryCallback(RTCPointQueryFunctionArguments* args) {
   return false;
 }
 
+// mayBeWithin: stops at the first triangle f with d_f - padST[f] <= limit (a smooth point of its
+// region may lie within `limit` of x).
+struct WithinState {
+  Eigen::Vector3d x;
+  const double* triVerts = nullptr;
+  const double* spheres = nullptr;
+  const float* padST = nullptr;
+  double limit = 0;
+  double reach = 0;  // limit + the largest padST
+  bool found = false;
+};
+
+bool withinCallback(RTCPointQueryFunctionArguments* args) {
+  auto* q = static_cast<WithinState*>(args->userPtr);
+  if (q->found) return false;
+  const unsigned f = args->primID;
+  const double* b = q->spheres + 4 * static_cast<std::size_t>(f);
+  const double e0 = q->x[0] - b[0], e1 = q->x[1] - b[1], e2 = q->x[2] - b[2];
+  const double lim = q->reach + b[3];
+  if (e0 * e0 + e1 * e1 + e2 * e2 > lim * lim) return false;
+  const double* t = q->triVerts + 9 * static_cast<std::size_t>(f);
+  double bary[3];
+  const double d = std::sqrt(pointTriangle2(q->x.data(), t, t + 3, t + 6, bary));
+  if (d - q->padST[f] > q->limit) return false;
+  q->found = true;
+  args->query->radius = 0;  // done: no further traversal needed
+  return true;
+}
+
 struct Refined {
   SurfacePoint p;
   Eigen::Vector3d position = Eigen::Vector3d::Zero();
@@ -766,6 +795,31 @@ std::vector<ClosestPoint> SurfaceQuery::closestPointsFrom(const Eigen::Ref<const
     for (int i = begin; i < end; ++i) out[i] = closestPointFrom(X.row(i).transpose(), seeds[i]);
   });
   return out;
+}
+
+bool SurfaceQuery::mayBeWithin(const Eigen::Vector3d& x, double distance) const {
+  checkFinite(x, 0);
+  requireIndex(impl_->scene);
+  if (!(distance < std::numeric_limits<double>::infinity())) return true;
+  if (distance < 0) return false;
+  const Impl& I = *impl_;
+  WithinState st;
+  st.x = x - I.centre;
+  st.triVerts = I.triVerts.data();
+  st.spheres = I.spheres.data();
+  st.padST = I.padST.data();
+  st.limit = distance;
+  st.reach = distance + I.padSTmax;
+  alignas(16) RTCPointQuery q;
+  q.x = static_cast<float>(st.x[0]);
+  q.y = static_cast<float>(st.x[1]);
+  q.z = static_cast<float>(st.x[2]);
+  q.time = 0;
+  q.radius = inflateRadius(st.reach, I.floatPad);
+  RTCPointQueryContext ctx;
+  rtcInitPointQueryContext(&ctx);
+  rtcPointQuery(I.scene.scene(), &q, &ctx, withinCallback, &st);
+  return st.found;
 }
 
 double SurfaceQuery::tessellationDistance(const Eigen::Vector3d& x, int* triangle) const {

@@ -42,6 +42,9 @@ struct SceneAnalysis {
   double seconds = 0;            ///< distance maps and contacts
   long long samples = 0;         ///< sample points queried
   long long nearSamples = 0;     ///< of those, within the cut-off (refined on the exact surface)
+  /// Thread time per stage, summed over all (position, pair) tasks, s: distance maps, closest pairs,
+  /// contact regions at the thresholds, threshold for the target area.
+  double mapCpuSeconds = 0, closestPairCpuSeconds = 0, contactCpuSeconds = 0, targetCpuSeconds = 0;
   const PairResult& at(int position, int pair) const { return results[position * pairs.size() + pair]; }
 };
 

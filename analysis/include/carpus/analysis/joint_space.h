@@ -90,6 +90,8 @@ class ContactField {
   ContactField(const ContactField&) = delete;
   ContactField& operator=(const ContactField&) = delete;
   ContactRegion region(double threshold) const;
+  /// region(threshold).area, computed from cached sub-grid values (equal to rounding).
+  double areaBelow(double threshold) const;
   /// Threshold in [lo, hi] whose area equals targetArea (bisection to 1e-6 mm); nullopt if unreachable.
   std::optional<double> thresholdForArea(double targetArea, double lo = 0, double hi = 3) const;
   int midpointQueries() const;  ///< exact distance queries made so far for edge midpoints

@@ -87,6 +87,10 @@ class SurfaceQuery {
   RayHit intersect(const Eigen::Vector3d& origin, const Eigen::Vector3d& direction, double tMin = 0,
                    double tMax = 1e30) const;
 
+  /// False only when the smooth surface is certainly farther than `distance` from x (every
+  /// tessellation triangle, less its padded one-sided error, lies beyond it); true otherwise. A
+  /// cheap culling test for queries with a cut-off: no Newton, the BVH stops at the first triangle.
+  bool mayBeWithin(const Eigen::Vector3d& x, double distance) const;
   /// Raw Embree closest point on the float tessellation (the baseline a mesh-only tool gives):
   /// distance in mm and triangle index. For benchmarks and checks.
   double tessellationDistance(const Eigen::Vector3d& x, int* triangle = nullptr) const;
