@@ -268,3 +268,38 @@ TEST(ClosestPoint, OpenBoundaryFeet) {
   EXPECT_EQ(c.status, Status::Success);
   EXPECT_NEAR(c.position.z(), zmax, 0.5);
 }
+
+// The cut-off test: mayBeWithin(x, r) is false only when the exact distance exceeds r (a
+// certificate), and it is false for points clearly beyond r (the test is not vacuous): on a genus-2
+// surface, points in a band of +-4 mm, radii 0.5-3 mm.
+TEST(ClosestPoint, MayBeWithinIsACertifiedCutOffTest) {
+  const ManifoldSurface S = makeSurface(genus2Mesh());
+  const SurfaceQuery Q(S);
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> u(-4, 4), radius(0.5, 3);
+  const auto sites = randomPoints(S.nQuads(), 4000, 12);
+  const double slack = 2 * Q.tessellationError() + 1e-9;
+  int provenFar = 0, clearlyFar = 0, near = 0;
+  for (int i = 0; i < 4000; ++i) {
+    const Eigen::Vector3d x = S.position(sites[i]) + u(rng) * S.normal(sites[i]);
+    const double r = radius(rng);
+    const double d = Q.closestPoint(x).distance;
+    const bool may = Q.mayBeWithin(x, r);
+    if (d <= r) {
+      ++near;
+      ASSERT_TRUE(may) << "point " << i << " at " << d << " mm, radius " << r;
+    }
+    if (!may) ++provenFar;
+    if (d > r + slack) {
+      ++clearlyFar;
+      EXPECT_FALSE(may) << "point " << i << " at " << d << " mm, radius " << r;
+    }
+  }
+  EXPECT_GT(near, 500);
+  EXPECT_GT(clearlyFar, 500);
+  EXPECT_GE(provenFar, clearlyFar);
+  EXPECT_TRUE(Q.mayBeWithin(S.position(sites[0]), 0.0));  // on the surface
+  EXPECT_FALSE(Q.mayBeWithin(S.position(sites[0]) + 100 * S.normal(sites[0]), 10.0));
+  EXPECT_THAT([&] { (void)Q.mayBeWithin(Eigen::Vector3d(0, NAN, 0), 1.0); },
+              ::testing::ThrowsMessage<InvalidInput>(HasSubstr("non-finite")));
+}
