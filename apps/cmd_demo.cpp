@@ -225,6 +225,7 @@ int runDemo(const DemoArgs& a) {
     regs[p * nb + b].transform = candidates[chosen].transform;
     regs[p * nb + b].rmsMm = candidates[chosen].rmsMm;
     regs[p * nb + b].status = candidates[chosen].status;
+    regs[p * nb + b].rotationSigmaDeg = candidates[chosen].rotationSigmaDeg;
   });
   timing["registration_seconds"] = since(t0);
 
@@ -250,6 +251,7 @@ int runDemo(const DemoArgs& a) {
       }
       poseErrors.push_back({{"position", positions[p]}, {"bone", names[b]}, {"rotation_deg", rot},
                             {"translation_mm", trans}, {"rms_mm", regs[p * nb + b].rmsMm},
+                            {"rotation_sigma_deg", regs[p * nb + b].rotationSigmaDeg},
                             {"status", toString(regs[p * nb + b].status)}});
     }
   say("registered " + std::to_string(nb * (np - 1)) + " bone scans (" + std::to_string(reseeded.load()) +

@@ -1,4 +1,5 @@
 // carpus register SURFACE POINTS [--init POSE.json] -o POSE.json: rigid pose of a bone in another scan.
+#include <cmath>
 #include <fstream>
 #include <memory>
 #include <sstream>
@@ -74,6 +75,11 @@ int runRegister(const RegisterArgs& a) {
   j["starts_tried"] = r.startsTried;
   j["distinct_solutions"] = r.distinctSolutions;
   j["ambiguity_gap_mm"] = r.ambiguityGapMm;
+  if (std::isfinite(r.rotationSigmaDeg)) {
+    j["rotation_sigma_deg"] = r.rotationSigmaDeg;
+    j["weakest_rotation_axis"] = {r.weakestRotationAxis.x(), r.weakestRotationAxis.y(), r.weakestRotationAxis.z()};
+    j["translation_sigma_mm"] = r.translationSigmaMm;
+  }
   writeFileAtomically(a.output, [&](std::ostream& os) { os << j.dump(2) << '\n'; });
   printJson(j);
   return 0;

@@ -634,6 +634,34 @@ void refine(const Reference& ref, const Eigen::MatrixX3d& points, RigidTransform
     res.maxMm = mx;
   }
   res.inlierFraction = static_cast<double>(count) / n;
+  // Precision from the information of the inlier residuals (independent noise of the residuals' RMS):
+  // J_i = [(q_i - c) x g_i, g_i] in the reference frame; covariance rms^2 (J^T J)^-1.
+  if (count >= 6 && res.rmsMm > 0) {
+    Eigen::Vector3d c = Eigen::Vector3d::Zero();
+    for (int i = 0; i < n; ++i)
+      if (inlier[i]) c += e.q.row(i).transpose();
+    c /= count;
+    Eigen::Matrix<double, 6, 6> H = Eigen::Matrix<double, 6, 6>::Zero();
+    for (int i = 0; i < n; ++i) {
+      if (!inlier[i]) continue;
+      const Eigen::Vector3d g = e.grad.row(i).transpose();
+      Eigen::Matrix<double, 6, 1> j;
+      j << (e.q.row(i).transpose() - c).cross(g), g;
+      H.selfadjointView<Eigen::Lower>().rankUpdate(j);
+    }
+    H = H.selfadjointView<Eigen::Lower>();
+    const Eigen::SelfAdjointEigenSolver<Eigen::Matrix<double, 6, 6>> full(H);
+    if (full.eigenvalues()(0) > 1e-12 * full.eigenvalues()(5)) {
+      const Eigen::Matrix<double, 6, 6> C = res.rmsMm * res.rmsMm * H.inverse();
+      const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> rot(C.topLeftCorner<3, 3>()),
+          tra(C.bottomRightCorner<3, 3>());
+      res.rotationSigmaDeg = std::sqrt(std::max(0.0, rot.eigenvalues()(2))) * 180.0 / 3.14159265358979323846;
+      res.translationSigmaMm = std::sqrt(std::max(0.0, tra.eigenvalues()(2)));
+      res.weakestRotationAxis = (res.transform.rotation * rot.eigenvectors().col(2)).normalized();
+    } else {
+      res.rotationSigmaDeg = res.translationSigmaMm = std::numeric_limits<double>::infinity();
+    }
+  }
   if (res.status == Status::Success) {
     if (degenerate) {
       res.status = Status::NumericalIssue;

@@ -53,7 +53,10 @@ py::dict resultDict(const RegistrationResult& r) {
                   "message"_a = r.message, "starts_tried"_a = r.startsTried, "refined_starts"_a = r.refinedStarts,
                   "distinct_solutions"_a = r.distinctSolutions, "best_start_rms_mm"_a = r.bestStartRmsMm,
                   "second_start_rms_mm"_a = r.secondStartRmsMm, "ambiguity_gap_mm"_a = r.ambiguityGapMm,
-                  "ambiguity"_a = r.ambiguity);
+                  "ambiguity"_a = r.ambiguity, "rotation_sigma_deg"_a = r.rotationSigmaDeg,
+                  "translation_sigma_mm"_a = r.translationSigmaMm,
+                  "weakest_rotation_axis"_a = std::vector<double>{r.weakestRotationAxis.x(), r.weakestRotationAxis.y(),
+                                                                  r.weakestRotationAxis.z()});
 }
 
 }  // namespace
@@ -91,6 +94,15 @@ void bindRegistration(py::module_& m) {
                     "second_start_rms_mm - best_start_rms_mm, mm (0: no distinct second solution).")
       .def_readonly("ambiguity", &RegistrationResult::ambiguity,
                     "best / second start RMS in [0, 1]: near 1 two poses fit about equally well (check the result).")
+      .def_readonly("rotation_sigma_deg", &RegistrationResult::rotationSigmaDeg,
+                    "Standard deviation of the rotation about its least determined axis, degrees, from the inliers' "
+                    "residuals as independent noise (a lower bound under model error; inf: unconstrained).")
+      .def_property_readonly("weakest_rotation_axis", [](const RegistrationResult& r) {
+            return std::vector<double>{r.weakestRotationAxis.x(), r.weakestRotationAxis.y(), r.weakestRotationAxis.z()};
+          },
+          "That axis (unit, points' frame).")
+      .def_readonly("translation_sigma_mm", &RegistrationResult::translationSigmaMm,
+                    "Standard deviation of the inliers' centroid along its least determined direction, mm.")
       .def_property_readonly("residuals", [](const RegistrationResult& r) {
             py::array_t<double> a(static_cast<py::ssize_t>(r.residuals.size()));
             if (r.residuals.size() > 0) std::copy(r.residuals.data(), r.residuals.data() + r.residuals.size(), a.mutable_data());

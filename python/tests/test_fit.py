@@ -96,6 +96,10 @@ def test_register_recovers_a_known_motion(lunate, lunate_fit):
     assert np.linalg.norm(err.translation) < 0.05
     assert r.rms_mm < 0.05 and r.matrix.shape == (4, 4) and np.allclose(r.matrix, r.transform.to_matrix())
     assert 0 <= r.ambiguity <= 1 and r.distinct_solutions >= 1 and r.starts_tried >= 4
+    # Precision estimate: positive, finite, small for a lunate; the axis is a unit vector.
+    assert 0 < r.rotation_sigma_deg < 0.1 and 0 < r.translation_sigma_mm < 0.05
+    assert np.linalg.norm(r.weakest_rotation_axis) == pytest.approx(1.0, abs=1e-9)
+    assert r.as_dict()["rotation_sigma_deg"] == r.rotation_sigma_deg
     assert r.residuals.shape == (len(moved),) and r.inliers.dtype == bool
     # A given start (4 x 4 matrix), a SurfaceQuery and a RegistrationReference give the same answer.
     init = np.eye(4)

@@ -515,6 +515,10 @@ TEST_F(CliTest, RegisterAPhantomBoneMovedByAKnownMotion) {
   EXPECT_EQ(pose["status"], "Success");
   expectPose(pose, R, t, 0.1, 0.05);
   EXPECT_EQ(json::parse(readText(dir_ / "pose.json"))["matrix"], pose["matrix"]);
+  // The registration's own precision estimate (0.02 mm noise, ~8k points: a few thousandths of a degree).
+  EXPECT_GT(pose["rotation_sigma_deg"].get<double>(), 0.0);
+  EXPECT_LT(pose["rotation_sigma_deg"].get<double>(), 0.05);
+  EXPECT_EQ(pose["weakest_rotation_axis"].size(), 3u);
   // A given initial pose close to the answer.
   const json again = carpusJson("register cap.surface moved.xyz --init pose.json -o pose2.json");
   expectPose(again, R, t, 0.1, 0.05);

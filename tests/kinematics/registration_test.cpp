@@ -492,3 +492,54 @@ TEST(Registration, IterationLimitIsReported) {
   // The last iterate is still returned and already close.
   EXPECT_LT(errors(r.transform, truth, lFine().mesh.vertices).rotationDeg, 0.5);
 }
+
+// The reported precision (rotationSigmaDeg, from the inliers' information matrix and their RMS)
+// predicts the scatter of the actual errors where the scan has only independent noise (the scans
+// here project onto the reference surface itself, so there is no model error), scales with the
+// noise, and names the least determined axis: the long axis of the 2 x 1 x 1 box.
+TEST(Registration, ReportedPrecisionPredictsTheErrorsAndNamesTheWeakestAxis) {
+  std::mt19937 rng(77);
+  std::vector<double> ratios;
+  double sigmaAt[2] = {0, 0};
+  for (int level = 0; level < 2; ++level) {
+    ScanOptions so;
+    so.noiseMm = level == 0 ? 0.02 : 0.08;
+    so.spacingMm = 0.3;
+    for (int trial = 0; trial < 10; ++trial) {
+      const ck::RigidTransform truth = randomMotion(rng, 40.0, 10.0);
+      const Eigen::MatrixX3d P = ctScan(lQuery(), lFine(), truth, so, rng);
+      ck::RegistrationOptions o;
+      o.initialTransform = truth;
+      const ck::RegistrationResult r = ck::registerSurface(lQuery(), P, o);
+      ASSERT_EQ(r.status, carpus::Status::Success) << r.message;
+      ASSERT_GT(r.rotationSigmaDeg, 0);
+      ASSERT_TRUE(std::isfinite(r.rotationSigmaDeg));
+      EXPECT_GT(r.translationSigmaMm, 0);
+      EXPECT_NEAR(r.weakestRotationAxis.norm(), 1.0, 1e-9);
+      sigmaAt[level] += r.rotationSigmaDeg / 10;
+      if (level == 0) ratios.push_back(errors(r.transform, truth, lFine().mesh.vertices).rotationDeg / r.rotationSigmaDeg);
+    }
+  }
+  std::sort(ratios.begin(), ratios.end());
+  std::cout << "error / predicted sigma: median " << ratios[5] << ", max " << ratios.back() << "; sigma "
+            << sigmaAt[0] << " deg at 0.02 mm noise, " << sigmaAt[1] << " deg at 0.08 mm\n";
+  // The error angle combines three axes, each with a sigma <= the largest: median ~1-1.5 sigma.
+  EXPECT_GT(ratios[5], 0.2);
+  EXPECT_LT(ratios[5], 3.0);
+  EXPECT_LT(ratios.back(), 6.0);
+  EXPECT_GT(sigmaAt[1] / sigmaAt[0], 3.0);  // 4x the noise
+  EXPECT_LT(sigmaAt[1] / sigmaAt[0], 5.0);
+
+  const SurfaceQuery box(boxBone());
+  const carpus::Tessellation boxFine = carpus::tessellate(boxBone(), 12);
+  const ck::RigidTransform truth = randomMotion(rng, 30.0, 5.0);
+  ScanOptions so;
+  so.removeFraction = 0;
+  const Eigen::MatrixX3d P = ctScan(box, boxFine, truth, so, rng);
+  ck::RegistrationOptions o;
+  o.initialTransform = truth;
+  const ck::RegistrationResult r = ck::registerSurface(box, P, o);
+  ASSERT_EQ(r.status, carpus::Status::Success) << r.message;
+  EXPECT_GT(std::abs(r.weakestRotationAxis.dot(truth.rotation * Eigen::Vector3d::UnitX())), 0.95)
+      << r.weakestRotationAxis.transpose();
+}

@@ -123,6 +123,15 @@ struct RegistrationResult {
   /// bestStartRmsMm / secondStartRmsMm in [0, 1]: near 1 two different poses fit about equally well
   /// (near-symmetric bone or scan, check the result); 0 when no start reached a distinct solution.
   double ambiguity = 0;
+  /// Precision of the pose from the inliers' residuals, as if they were independent noise of their
+  /// RMS (a lower bound where the surface model or the sampling errs systematically): standard
+  /// deviation of the rotation about its least determined axis (degrees; that axis, unit, in the
+  /// points' frame) and of the translation of the inliers' centroid along its least determined
+  /// direction (mm). Infinite when the inliers do not constrain all six degrees of freedom; 0 when
+  /// not computed (fewer than 6 inliers, or a perfect fit).
+  double rotationSigmaDeg = 0;
+  Eigen::Vector3d weakestRotationAxis = Eigen::Vector3d::Zero();
+  double translationSigmaMm = 0;
   /// Signed distance of every point to T(surface), mm (positive outside), and the final inlier flags.
   Eigen::VectorXd residuals;
   std::vector<char> inliers;
