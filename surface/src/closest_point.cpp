@@ -137,18 +137,27 @@ inline double pointTriangle2(const double* p, const double* a, const double* b, 
   return set(1 - v - w, v, w);
 }
 
+// Bounding-sphere rejection: triangle f (sphere centre and radius in `spheres`) lies farther than
+// `reach` from x.
+inline bool beyondSphere(const double* spheres, unsigned f, const Eigen::Vector3d& x, double reach) {
+  const double* b = spheres + 4 * static_cast<std::size_t>(f);
+  const double e0 = x[0] - b[0], e1 = x[1] - b[1], e2 = x[2] - b[2];
+  const double lim = reach + b[3];
+  return e0 * e0 + e1 * e1 + e2 * e2 > lim * lim;
+}
+
+// Distance from x to triangle f of the centred vertex array (9 per triangle), with barycentrics.
+inline double triangleDistance(const double* triVerts, unsigned f, const Eigen::Vector3d& x, double bary[3]) {
+  const double* t = triVerts + 9 * static_cast<std::size_t>(f);
+  return std::sqrt(pointTriangle2(x.data(), t, t + 3, t + 6, bary));
+}
+
 bool pointQueryCallback(RTCPointQueryFunctionArguments* args) {
   auto* q = static_cast<PointQueryState*>(args->userPtr);
   const unsigned f = args->primID;
-  if (q->spheres) {  // bounding-sphere rejection: the triangle is farther than the current reach
-    const double* b = q->spheres + 4 * static_cast<std::size_t>(f);
-    const double e0 = q->x[0] - b[0], e1 = q->x[1] - b[1], e2 = q->x[2] - b[2];
-    const double lim = q->reach + b[3];
-    if (e0 * e0 + e1 * e1 + e2 * e2 > lim * lim) return false;
-  }
-  const double* t = q->triVerts + 9 * static_cast<std::size_t>(f);
+  if (q->spheres && beyondSphere(q->spheres, f, q->x, q->reach)) return false;
   double bary[3];
-  const double d = std::sqrt(pointTriangle2(q->x.data(), t, t + 3, t + 6, bary));
+  const double d = triangleDistance(q->triVerts, f, q->x, bary);
   if (d < q->best) {
     q->best = d;
     q->bestTriangle = static_cast<int>(f);
@@ -187,14 +196,9 @@ bool withinCallback(RTCPointQueryFunctionArguments* args) {
   auto* q = static_cast<WithinState*>(args->userPtr);
   if (q->found) return false;
   const unsigned f = args->primID;
-  const double* b = q->spheres + 4 * static_cast<std::size_t>(f);
-  const double e0 = q->x[0] - b[0], e1 = q->x[1] - b[1], e2 = q->x[2] - b[2];
-  const double lim = q->reach + b[3];
-  if (e0 * e0 + e1 * e1 + e2 * e2 > lim * lim) return false;
-  const double* t = q->triVerts + 9 * static_cast<std::size_t>(f);
+  if (beyondSphere(q->spheres, f, q->x, q->reach)) return false;
   double bary[3];
-  const double d = std::sqrt(pointTriangle2(q->x.data(), t, t + 3, t + 6, bary));
-  if (d - q->padST[f] > q->limit) return false;
+  if (triangleDistance(q->triVerts, f, q->x, bary) - q->padST[f] > q->limit) return false;
   q->found = true;
   args->query->radius = 0;  // done: no further traversal needed
   return true;
@@ -462,20 +466,11 @@ struct SurfaceQuery::Impl {
     st.upper = upper;
     cands.clear();
     st.candidates = &cands;
-    alignas(16) RTCPointQuery q;
-    q.x = static_cast<float>(st.x[0]);
-    q.y = static_cast<float>(st.x[1]);
-    q.z = static_cast<float>(st.x[2]);
-    q.time = 0;
     st.reach = upper + padSTmax;
-    q.radius = inflateRadius(st.reach, floatPad);
-    RTCPointQueryContext ctx;
-    rtcInitPointQueryContext(&ctx);
-    rtcPointQuery(scene.scene(), &q, &ctx, pointQueryCallback, &st);
+    scene.pointQuery(st.x.data(), inflateRadius(st.reach, floatPad), pointQueryCallback, &st);
     if (cands.empty()) {  // radius too small (should not happen): unbounded retry
-      q.radius = std::numeric_limits<float>::infinity();
       st.best = st.upper = st.reach = std::numeric_limits<double>::infinity();
-      rtcPointQuery(scene.scene(), &q, &ctx, pointQueryCallback, &st);
+      scene.pointQuery(st.x.data(), std::numeric_limits<float>::infinity(), pointQueryCallback, &st);
     }
     // A triangle can hold the smooth foot only if d_f - padST[f] <= d* <= upper.
     const double limit = st.upper;
@@ -810,15 +805,7 @@ bool SurfaceQuery::mayBeWithin(const Eigen::Vector3d& x, double distance) const 
   st.padST = I.padST.data();
   st.limit = distance;
   st.reach = distance + I.padSTmax;
-  alignas(16) RTCPointQuery q;
-  q.x = static_cast<float>(st.x[0]);
-  q.y = static_cast<float>(st.x[1]);
-  q.z = static_cast<float>(st.x[2]);
-  q.time = 0;
-  q.radius = inflateRadius(st.reach, I.floatPad);
-  RTCPointQueryContext ctx;
-  rtcInitPointQueryContext(&ctx);
-  rtcPointQuery(I.scene.scene(), &q, &ctx, withinCallback, &st);
+  I.scene.pointQuery(st.x.data(), inflateRadius(st.reach, I.floatPad), withinCallback, &st);
   return st.found;
 }
 
@@ -828,15 +815,7 @@ double SurfaceQuery::tessellationDistance(const Eigen::Vector3d& x, int* triangl
   PointQueryState st;
   st.x = x - impl_->centre;
   st.triVerts = impl_->triVerts.data();
-  alignas(16) RTCPointQuery q;
-  q.x = static_cast<float>(st.x[0]);
-  q.y = static_cast<float>(st.x[1]);
-  q.z = static_cast<float>(st.x[2]);
-  q.time = 0;
-  q.radius = std::numeric_limits<float>::infinity();
-  RTCPointQueryContext ctx;
-  rtcInitPointQueryContext(&ctx);
-  rtcPointQuery(impl_->scene.scene(), &q, &ctx, pointQueryCallback, &st);
+  impl_->scene.pointQuery(st.x.data(), std::numeric_limits<float>::infinity(), pointQueryCallback, &st);
   if (triangle) *triangle = st.bestTriangle;
   return st.best;
 }

@@ -34,6 +34,19 @@ class EmbreeScene {
   /// A committed scene of one triangle geometry (vertices xyz interleaved, triangles 3 indices each).
   static EmbreeScene triangles(const std::vector<float>& vertices, const std::vector<unsigned>& indices);
   RTCScene scene() const { return scene_; }
+  /// Point query at x (already in the scene's centred frame, rounded to float here) with the given
+  /// float radius; `callback` gets `state` as its user pointer.
+  void pointQuery(const double* x, float radius, RTCPointQueryFunction callback, void* state) const {
+    alignas(16) RTCPointQuery q;
+    q.x = static_cast<float>(x[0]);
+    q.y = static_cast<float>(x[1]);
+    q.z = static_cast<float>(x[2]);
+    q.time = 0;
+    q.radius = radius;
+    RTCPointQueryContext ctx;
+    rtcInitPointQueryContext(&ctx);
+    rtcPointQuery(scene_, &q, &ctx, callback, state);
+  }
   void reset() {
     if (scene_) rtcReleaseScene(scene_);
     scene_ = nullptr;

@@ -221,17 +221,9 @@ std::optional<MeshPoint> TriangleMeshQuery::closestPoint(const Eigen::Vector3d& 
   q.vertices = m.centred.data();
   q.triangles = m.tri.data();
   q.areas = m.areas.data();
-  RTCPointQuery query;
-  query.x = static_cast<float>(q.x[0]);
-  query.y = static_cast<float>(q.x[1]);
-  query.z = static_cast<float>(q.x[2]);
-  query.time = 0;
   // The float query point differs from x by ~1e-7 relative: widen the radius by that much.
   const double slack = 4e-7 * (q.x.cwiseAbs().maxCoeff() + 1.0);
-  query.radius = roundUp(maxDistance + slack);
-  RTCPointQueryContext context;
-  rtcInitPointQueryContext(&context);
-  rtcPointQuery(m.scene.scene(), &query, &context, queryCallback, &q);
+  m.scene.pointQuery(q.x.data(), roundUp(maxDistance + slack), queryCallback, &q);
   if (q.triangle < 0 || q.best > maxDistance) return std::nullopt;
   MeshPoint out;
   out.triangle = q.triangle;
@@ -254,15 +246,7 @@ bool TriangleMeshQuery::anyWithin(const Eigen::Vector3d& x, double maxDistance) 
   q.radius = maxDistance;
   q.vertices = m.centred.data();
   q.triangles = m.tri.data();
-  RTCPointQuery query;
-  query.x = static_cast<float>(q.x[0]);
-  query.y = static_cast<float>(q.x[1]);
-  query.z = static_cast<float>(q.x[2]);
-  query.time = 0;
-  query.radius = roundUp(maxDistance + 4e-7 * (q.x.cwiseAbs().maxCoeff() + 1.0));
-  RTCPointQueryContext context;
-  rtcInitPointQueryContext(&context);
-  rtcPointQuery(m.scene.scene(), &query, &context, anyCallback, &q);
+  m.scene.pointQuery(q.x.data(), roundUp(maxDistance + 4e-7 * (q.x.cwiseAbs().maxCoeff() + 1.0)), anyCallback, &q);
   return q.found;
 }
 
