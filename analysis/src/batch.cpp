@@ -83,9 +83,9 @@ SceneAnalysis analyzeScene(const Scene& scene, const AnalysisOptions& options) {
     o.warmStarts = options.warmStarts;
     auto& stage = stageSeconds[static_cast<std::size_t>(task)];
     auto ts = std::chrono::steady_clock::now();
-    auto lap = [&](int k) {
+    auto lap = [&](int stageIndex) {
       const auto now = std::chrono::steady_clock::now();
-      stage[k] += std::chrono::duration<double>(now - ts).count();
+      stage[stageIndex] += std::chrono::duration<double>(now - ts).count();
       ts = now;
     };
     auto map = std::make_shared<DistanceMap>(distanceMap(A, {B}, o));
