@@ -122,8 +122,11 @@ Eigen::MatrixX3d ctScan(const SurfaceQuery& Q, const carpus::Tessellation& fine,
   Eigen::VectorXd proj = X * dir;
   std::vector<double> sorted(proj.data(), proj.data() + proj.size());
   const std::size_t cut = static_cast<std::size_t>((1 - so.removeFraction) * static_cast<double>(sorted.size()));
-  std::nth_element(sorted.begin(), sorted.begin() + cut, sorted.end());
-  const double threshold = sorted[cut];
+  double threshold = std::numeric_limits<double>::infinity();  // removeFraction 0: keep every point
+  if (cut < sorted.size()) {
+    std::nth_element(sorted.begin(), sorted.begin() + static_cast<std::ptrdiff_t>(cut), sorted.end());
+    threshold = sorted[cut];
+  }
   std::vector<Eigen::Vector3d> kept;
   for (Eigen::Index i = 0; i < X.rows(); ++i)
     if (proj[i] < threshold) kept.push_back(X.row(i).transpose());
