@@ -4,6 +4,7 @@
 
 #include "carpus/fit/fit.h"
 #include "carpus/surface/atomic_file.h"
+#include "carpus/surface/mesh_io.h"
 #include "carpus/surface/point_cloud_io.h"
 #include "carpus/surface/surface_io.h"
 #include "commands.h"
@@ -13,7 +14,8 @@ namespace {
 
 struct FitArgs {
   std::string points, generator, output, report, scheme = "robust", k = "2";
-  int levels = 3, refinement = 1, threads = 0;
+  int levels = 3, refinement = 1, threads = 0, maxIterations = fit::FitOptions{}.maxIterations;
+  double boundaryWeight = fit::FitOptions{}.boundaryWeight;
   bool quiet = false, dense = false;
   bool refinementGiven = false;
 };
@@ -30,11 +32,25 @@ int runFit(const FitArgs& a) {
   const Eigen::MatrixX3d X = readPointCloud(a.points);
   const Polyhedron G = readPolyhedron(a.generator);
   fit::FitOptions o = a.dense ? fit::denseScanOptions() : fit::FitOptions{};
+  // A mesh with an open boundary (a bone cut at the field of view): its boundary vertices guide an
+  // open generator's boundary.
+  int dataBoundaryPoints = 0;
+  if (isMeshFileExtension(a.points) && !G.topology.isClosed()) {
+    const PolygonMesh mesh = readMesh(a.points);
+    if (mesh.vertices.rows() == X.rows()) {
+      const std::vector<int> b = boundaryVertexIndices(mesh);
+      o.dataBoundary.resize(static_cast<Eigen::Index>(b.size()), 3);
+      for (std::size_t k = 0; k < b.size(); ++k) o.dataBoundary.row(static_cast<Eigen::Index>(k)) = X.row(b[k]);
+      dataBoundaryPoints = static_cast<int>(b.size());
+    }
+  }
   o.levels = a.levels;
   o.scheme = a.scheme == "seed" ? fit::Scheme::Seed : fit::Scheme::Robust;
   o.surface.k = parseContinuity(a.k);
   if (!a.dense || a.refinementGiven) o.surface.levels = a.refinement;
   o.threads = a.threads;
+  o.boundaryWeight = a.boundaryWeight;
+  o.maxIterations = a.maxIterations;
   if (!a.quiet) o.progress = [](const std::string& line) { std::cerr << "carpus fit: " << line << std::endl; };
   const fit::FitResult r = fitSurface(X, G, o);
   if (r.status == Status::NumericalIssue) throw InvalidInput(a.points + ": fit failed: " + r.message);
@@ -51,6 +67,7 @@ int runFit(const FitArgs& a) {
   for (const auto& l : r.levels) levels.push_back(levelJson(l));
   j["levels"] = levels;
   j["final"] = levelJson(r.final);
+  j["data_boundary_points"] = dataBoundaryPoints;
   j["uncovered_fraction"] = r.uncoveredFraction;
   j["uncovered_distance_mm"] = r.uncoveredDistanceMm;
   j["warnings"] = r.warnings;
@@ -84,6 +101,14 @@ CommandRunner setupFit(CLI::App& app) {
       ->capture_default_str();
   app.add_option("--refinement", a->refinement, "Catmull-Clark steps from generator to manifold polyhedron")
       ->check(CLI::Range(1, 4))
+      ->capture_default_str();
+  app.add_option("--boundary-weight", a->boundaryWeight,
+                 "Open generators (robust scheme): weight of the rows that pull the surface's boundary to the nearest "
+                 "data, as a fraction of the data's weight; 0 = off")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  app.add_option("--max-iterations", a->maxIterations, "Iterations per level at most")
+      ->check(CLI::Range(1, 1000))
       ->capture_default_str();
   app.add_option("--threads", a->threads, "Threads (0 = all cores)")->check(CLI::Range(0, 1024));
   app.add_flag("--dense", a->dense,

@@ -468,6 +468,50 @@ void umeyama(const Eigen::MatrixX3d& Q, const Eigen::MatrixX3d& D, double& s, Ei
   t = md.transpose() - s * R * mq.transpose();
 }
 
+// Sites on the open boundary of S: `perEdge` points on every boundary edge of the manifold
+// polyhedron (corner k -> k + 1 of quad q; corners at (0, 0), (1, 0), (1, 1), (0, 1)), the edge's
+// ends excluded. Empty for a closed surface.
+std::vector<SurfacePoint> boundarySites(const ManifoldSurface& S, int perEdge) {
+  std::vector<SurfacePoint> out;
+  const PolyhedronTopology& M = S.topology().manifold;
+  for (int q = 0; q < M.nFaces(); ++q)
+    for (int k = 0; k < 4; ++k) {
+      if (M.twin(M.faceHalfedge(q) + k) >= 0) continue;
+      for (int i = 1; i <= perEdge; ++i) {
+        const double u = static_cast<double>(i) / (perEdge + 1);
+        const double s = k == 0 ? u : k == 1 ? 1.0 : k == 2 ? 1.0 - u : 0.0;
+        const double t = k == 0 ? 0.0 : k == 1 ? u : k == 2 ? 1.0 : 1.0 - u;
+        out.push_back({q, s, t});
+      }
+    }
+  return out;
+}
+
+// Boundary rows: each boundary site's current position and the point of D nearest to it (its
+// target; D is the data's open boundary when known, else all data). Brute force (a few hundred sites).
+struct BoundaryRows {
+  std::vector<SurfacePoint> sites;
+  Eigen::MatrixX3d targets, directions;  // unit (target - position), or the surface normal when they coincide
+};
+
+BoundaryRows boundaryRows(const ManifoldSurface& S, const std::vector<SurfacePoint>& sites, const Eigen::MatrixX3d& D) {
+  BoundaryRows b;
+  b.sites = sites;
+  const Eigen::Index m = static_cast<Eigen::Index>(sites.size());
+  b.targets.resize(m, 3);
+  b.directions.resize(m, 3);
+  tbb::parallel_for(Eigen::Index(0), m, [&](Eigen::Index k) {
+    const Eigen::Vector3d x = S.position(sites[static_cast<std::size_t>(k)]);
+    Eigen::Index best = 0;
+    (D.rowwise() - x.transpose()).rowwise().squaredNorm().minCoeff(&best);
+    b.targets.row(k) = D.row(best);
+    const Eigen::Vector3d e = D.row(best).transpose() - x;
+    const double len = e.norm();
+    b.directions.row(k) = (len > 1e-12 ? Eigen::Vector3d(e / len) : S.normal(sites[static_cast<std::size_t>(k)])).transpose();
+  });
+  return b;
+}
+
 struct Similarity {
   double s = 1;
   Eigen::Matrix3d R = Eigen::Matrix3d::Identity();
@@ -516,6 +560,36 @@ Similarity align(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const FitO
   Eigen::MatrixX3d Dsub((n + stride - 1) / stride, 3);
   for (int i = 0, k = 0; i < n; i += stride) Dsub.row(k++) = D.row(i);
 
+  // The data's open boundary (e.g. the cut at a scan's field of view), when known and the generator
+  // is open too: the surface's boundary is matched to it. Each ICP step adds pairs (a boundary site,
+  // its nearest data-boundary point), together a tenth of the data pairs, and the starts are ranked
+  // by the RMS of both kinds; extra starts turn the generator's axis from its centroid to its
+  // boundary onto the data's. Without it an open generator may lay its closed end over the cut,
+  // where nothing tells a data-to-surface RMS that the surface runs on past the data.
+  const Eigen::MatrixX3d& DB = o.dataBoundary;
+  std::vector<SurfacePoint> gSites;
+  Eigen::MatrixX3d gB;
+  if (DB.rows() > 0) gSites = boundarySites(S, 4);
+  const bool useBoundary = !gSites.empty();
+  if (useBoundary) {
+    gB.resize(static_cast<Eigen::Index>(gSites.size()), 3);
+    for (std::size_t k = 0; k < gSites.size(); ++k) gB.row(static_cast<Eigen::Index>(k)) = S.position(gSites[k]).transpose();
+  }
+  // Pairs (generator boundary point, nearest data-boundary point) under sim, and their RMS (data frame).
+  auto boundaryPairs = [&](const Similarity& sim, Eigen::MatrixX3d& Gp, Eigen::MatrixX3d& Dp) {
+    const Eigen::Index m = gB.rows();
+    Gp = gB;
+    Dp.resize(m, 3);
+    double sum = 0;
+    for (Eigen::Index k = 0; k < m; ++k) {
+      const Eigen::Vector3d x = sim.s * (sim.R * gB.row(k).transpose()) + sim.t;
+      Eigen::Index j = 0;
+      sum += (DB.rowwise() - x.transpose()).rowwise().squaredNorm().minCoeff(&j);
+      Dp.row(k) = DB.row(j);
+    }
+    return std::sqrt(sum / static_cast<double>(std::max<Eigen::Index>(1, m)));
+  };
+
   auto icp = [&](Similarity sim, const Eigen::MatrixX3d& data, int iterations, double* outRms) {
     double err = 0;
     for (int it = 0; it < iterations; ++it) {
@@ -534,9 +608,38 @@ Similarity align(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const FitO
         sum += byDist[k].first * byDist[k].first;
       }
       err = std::sqrt(sum / static_cast<double>(keep)) * sim.s;
+      if (useBoundary) {
+        Eigen::MatrixX3d Gb, Db;
+        const double be = boundaryPairs(sim, Gb, Db);
+        err = std::sqrt(err * err + be * be);
+        const Eigen::Index reps = std::max<Eigen::Index>(1, static_cast<Eigen::Index>(keep) / (10 * Gb.rows()));
+        const Eigen::Index k0 = Qp.rows();
+        Qp.conservativeResize(k0 + reps * Gb.rows(), 3);
+        Dp.conservativeResize(k0 + reps * Gb.rows(), 3);
+        for (Eigen::Index r = 0; r < reps; ++r) {
+          Qp.middleRows(k0 + r * Gb.rows(), Gb.rows()) = Gb;
+          Dp.middleRows(k0 + r * Gb.rows(), Gb.rows()) = Db;
+        }
+      }
       umeyama(Qp, Dp, sim.s, sim.R, sim.t);
     }
-    if (outRms) *outRms = err;
+    if (outRms) {
+      *outRms = err;
+      if (useBoundary) {  // the score of the final similarity
+        Eigen::MatrixX3d Gb, Db;
+        const Eigen::MatrixX3d Y = ((data.rowwise() - sim.t.transpose()) * sim.R) / sim.s;
+        const auto cp = Q.closestPoints(Y, o.threads);
+        std::vector<double> dd(cp.size());
+        for (std::size_t i = 0; i < cp.size(); ++i) dd[i] = cp[i].distance;
+        std::sort(dd.begin(), dd.end());
+        const std::size_t keep = std::max<std::size_t>(6, dd.size() * 9 / 10);
+        double sum = 0;
+        for (std::size_t k = 0; k < keep; ++k) sum += dd[k] * dd[k];
+        const double de = std::sqrt(sum / static_cast<double>(keep)) * sim.s;
+        const double be = boundaryPairs(sim, Gb, Db);
+        *outRms = std::sqrt(de * de + be * be);
+      }
+    }
     return sim;
   };
 
@@ -563,6 +666,22 @@ Similarity align(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const FitO
       sim = icp(sim, Dsmall, 3, &err);
       starts.emplace_back(err, sim);
     }
+  if (useBoundary) {
+    // The generator's axis (area centroid -> boundary centroid) onto the data's, in 8 turns about it.
+    const Eigen::Vector3d ag = gB.colwise().mean().transpose() - cg, ad = DB.colwise().mean().transpose() - cd;
+    if (ag.norm() > 0 && ad.norm() > 0) {
+      const Eigen::Matrix3d R0 = Eigen::Quaterniond::FromTwoVectors(ag, ad).toRotationMatrix();
+      for (int k = 0; k < 8; ++k) {
+        Similarity sim;
+        sim.s = s0;
+        sim.R = Eigen::AngleAxisd(k * 0.25 * 3.14159265358979323846, ad.normalized()).toRotationMatrix() * R0;
+        sim.t = cd - s0 * sim.R * cg;
+        double err;
+        sim = icp(sim, Dsmall, 3, &err);
+        starts.emplace_back(err, sim);
+      }
+    }
+  }
   std::stable_sort(starts.begin(), starts.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
   std::vector<std::pair<double, Similarity>> refined;
   for (std::size_t k = 0; k < std::min<std::size_t>(8, starts.size()); ++k) {
@@ -734,6 +853,11 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
     CARPUS_THROW_INPUT("fit: coherenceCell must be a finite size >= 0 mm, got ", o.coherenceCell);
   if (!(o.alignTies >= 0) || !std::isfinite(o.alignTies))
     CARPUS_THROW_INPUT("fit: alignTies must be a finite fraction >= 0, got ", o.alignTies);
+  for (Eigen::Index i = 0; i < o.dataBoundary.rows(); ++i)
+    if (!o.dataBoundary.row(i).allFinite())
+      CARPUS_THROW_INPUT("fit: data boundary point ", i, " has a non-finite coordinate");
+  if (!(o.boundaryWeight >= 0) || !std::isfinite(o.boundaryWeight))
+    CARPUS_THROW_INPUT("fit: boundaryWeight must be a finite weight >= 0, got ", o.boundaryWeight);
   if (o.coherenceMinPoints < 1) CARPUS_THROW_INPUT("fit: coherenceMinPoints must be >= 1, got ", o.coherenceMinPoints);
   const double extent = (D.colwise().maxCoeff() - D.colwise().minCoeff()).norm();
   if (!(extent > 0)) CARPUS_THROW_INPUT("fit: all data points coincide");
@@ -763,6 +887,8 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
     report(0, o.alignIterations, secondsSince(ta), project(S, D, nullptr, o.threads));
   }
 
+  const std::vector<SurfacePoint> edgeSites =
+      o.scheme == Scheme::Robust && o.boundaryWeight > 0 ? boundarySites(S, 4) : std::vector<SurfacePoint>{};
   Projection P;
   for (int level = 1; level <= o.levels; ++level) {
     const auto tl = Clock::now();
@@ -855,11 +981,40 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
           reg.resize(S.nCharts() * nc, S.nCharts() * nc);
           reg.setFromTriplets(rt.begin(), rt.end());
         }
+        // Open boundary (robust scheme): rows that pull the boundary curve to the nearest data, so
+        // that an open end stops at the outermost slice instead of extending beyond it.
+        const Eigen::MatrixX3d* target = &Dl;
+        const std::vector<SurfacePoint>* feet = &P.feet;
+        const Eigen::MatrixX3d* normals = &P.normals;
+        const Eigen::VectorXd* weights = &w;
+        Eigen::MatrixX3d Db, Nb;
+        std::vector<SurfacePoint> Fb;
+        Eigen::VectorXd Wb;
+        if (!edgeSites.empty()) {
+          const BoundaryRows br = boundaryRows(S, edgeSites, o.dataBoundary.rows() > 0 ? o.dataBoundary : Dl);
+          const Eigen::Index m = static_cast<Eigen::Index>(edgeSites.size());
+          Db.resize(n + m, 3);
+          Db << Dl, br.targets;
+          Nb.resize(n + m, 3);
+          Nb << P.normals, br.directions;
+          Wb.resize(n + m);
+          Wb << w, Eigen::VectorXd::Constant(m, o.boundaryWeight * static_cast<double>(n) / static_cast<double>(m));
+          Fb = P.feet;
+          Fb.insert(Fb.end(), edgeSites.begin(), edgeSites.end());
+          for (const SurfacePoint& e : edgeSites)
+            rows.push_back(level == 1 ? S.generatorVertexWeights(e)
+                           : level == 2 ? S.manifoldVertexWeights(e)
+                                        : S.controlPointWeights(e));
+          target = &Db;
+          feet = &Fb;
+          normals = &Nb;
+          weights = &Wb;
+        }
         const double mu = o.scheme == Scheme::Robust ? o.damping : 0.0;
         // Point-to-plane on the polyhedron levels; level 3 stays point-to-point: its coupled x, y, z
         // system (3 x 25 unknowns per chart) costs ~10x more to factorise than three right-hand sides.
         const double tau = o.scheme == Scheme::Robust && level <= 2 ? o.tangentWeight : 1.0;
-        if (nFree == 0 || !solveLevel(rows, P.feet, P.normals, tau, w, Dl, reg, mu, freeIndex, nFree, X)) {
+        if (nFree == 0 || !solveLevel(rows, *feet, *normals, tau, *weights, *target, reg, mu, freeIndex, nFree, X)) {
           res.status = Status::NumericalIssue;
           res.message = "level " + std::to_string(level) + ": the least-squares system could not be solved";
           break;

@@ -129,7 +129,7 @@ void bindFit(py::module_& m) {
       .def_readonly("uncovered_fraction", &FitResult::uncoveredFraction,
                     "Fraction of the surface's area farther than uncovered_distance_mm from every data point.")
       .def_readonly("uncovered_distance_mm", &FitResult::uncoveredDistanceMm,
-                    "5% of the data's bounding-box diagonal, mm.")
+                    "8% of the data's bounding-box diagonal, mm.")
       .def_readonly("warnings", &FitResult::warnings,
                     "List of str: e.g. more than 2% of the surface far from the data (missing data, or a "
                     "generator of the wrong topology).")
@@ -146,7 +146,8 @@ void bindFit(py::module_& m) {
   m.def(
       "fit_surface",
       [](const py::object& points, const py::object& generator, int levels, const std::string& scheme,
-         const py::object& k, int threads, int refinement, bool align, int maxIterations, double tolerance) {
+         const py::object& k, int threads, int refinement, bool align, int maxIterations, double tolerance,
+         double boundaryWeight, const py::object& dataBoundary) {
         const Eigen::MatrixX3d X = pointsArg(points, "points");
         const Polyhedron G = generatorArg(generator);
         FitOptions o;
@@ -158,21 +159,26 @@ void bindFit(py::module_& m) {
         o.align = align;
         o.maxIterations = maxIterations;
         o.tolerance = tolerance;
+        o.boundaryWeight = boundaryWeight;
+        if (!dataBoundary.is_none()) o.dataBoundary = pointsArg(dataBoundary, "data_boundary");
         py::gil_scoped_release release;
         return fitSurface(X, G, o);
       },
       py::arg("points"), py::arg("generator"), py::arg("levels") = 3, py::arg("scheme") = "robust",
       py::arg("k") = 2, py::arg("threads") = 0, py::kw_only(), py::arg("refinement") = 1, py::arg("align") = true,
-      py::arg("max_iterations") = 15, py::arg("tolerance") = 5e-3,
+      py::arg("max_iterations") = 15, py::arg("tolerance") = 5e-3, py::arg("boundary_weight") = 0.01,
+      py::arg("data_boundary") = py::none(),
       "fit_surface(points, generator, levels=3, scheme='robust', k=2, threads=0, *, refinement=1, align=True,\n"
-      "            max_iterations=15, tolerance=5e-3) -> FitResult\n\n"
+      "            max_iterations=15, tolerance=5e-3, boundary_weight=0.01, data_boundary=None) -> FitResult\n\n"
       "Hierarchical fit of the manifold surface of `generator` (a Polyhedron, a Mesh or a mesh file) to "
       "`points` ((n, 3) mm, n >= 20): principal-axes + similarity-ICP alignment (align), then level 1 "
       "(generator vertices), 2 (manifold vertices), 3 (patch control points), each iterating closest-point "
       "projection and sparse least squares until |RMS change| < tolerance * RMS (at most max_iterations). "
       "scheme: 'robust' (global damped solves, Tukey weights) or 'seed' (the paper's per-patch fits); k: "
       "continuity C^k (int or math.inf); refinement: Catmull-Clark steps of the surface; threads: 0 = all "
-      "cores. Raises InvalidInput for bad input (too few points, a non-finite row, bad options); numerical "
+      "cores. Open generators (robust scheme): boundary_weight pulls the surface's boundary to the nearest "
+      "data (0 = off), or to data_boundary ((m, 3) mm: the data's own open boundary, e.g. "
+      "the points of Mesh.boundary_vertices() of a cut mesh), which also guides the alignment. Raises InvalidInput for bad input (too few points, a non-finite row, bad options); numerical "
       "trouble comes back as FitResult.status. Releases the GIL (docs/fit.md).");
   m.def(
       "distance_statistics", [](const py::object& d) {

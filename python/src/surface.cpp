@@ -301,6 +301,9 @@ void bindSurface(py::module_& m) {
       .def_property_readonly("n_faces", &PolygonMesh::nFaces, "Number of faces.")
       .def("face_array", [](const PolygonMesh& M) { return faceArray(M.faces, "face_array"); },
            "Faces as an (m, k) int32 array; raises InvalidInput when the faces have different degrees.")
+      .def("boundary_vertices", &boundaryVertexIndices,
+           "boundary_vertices() -> list of int: indices (ascending) of the vertices on an edge of exactly one "
+           "face (e.g. a bone cut at the scan's field of view); empty for a closed mesh.")
       .def("__repr__", [](const PolygonMesh& M) {
         return detail::concat("carpus.Mesh(", M.nVertices(), " vertices, ", M.nFaces(), " faces",
                               M.normals.rows() ? ", normals" : "", M.scalars.empty() ? "" : ", scalars", ")");

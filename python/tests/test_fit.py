@@ -132,3 +132,26 @@ def test_errors_carry_the_cpp_message(lunate, lunate_fit):
         fit.sample_ct(lunate, slice_mm=-1)
     with pytest.raises(carpus.InvalidInput, match=r"^registration: needs at least 6 points \(6 degrees of freedom\), got 3$"):
         kin.register_surface(lunate_fit.surface, np.zeros((3, 3)))
+
+
+def test_open_end_follows_the_data_boundary():
+    """An open generator's boundary ends at the data's own boundary: the phantom radius's truth mesh (cut
+    at z = cut_height) fitted with its rim (Mesh.boundary_vertices) as data_boundary ends at the cut;
+    without boundary rows the fitted open end runs on beyond it."""
+    radius = fit.make_shape("radius")
+    truth = radius.truth_mesh(1.0)
+    rim = truth.boundary_vertices()
+    assert len(rim) > 50 and np.allclose(truth.vertices[rim, 2], radius.cut_height)
+    assert carpus.Mesh(truth.vertices[:3], [[0, 1, 2]]).boundary_vertices() == [0, 1, 2]
+    G = fit.phantom_generator(radius)
+    beyond = {}
+    for name, options in {"off": dict(boundary_weight=0), "rim": dict(data_boundary=truth.vertices[rim])}.items():
+        r = fit.fit_surface(truth.vertices, G, levels=2, **options)
+        assert r.status != carpus.Status.NumericalIssue, r.message
+        V = r.surface.tessellate(4)[0]
+        beyond[name] = radius.cut_height - V[:, 2].min()
+    print("fitted open end beyond the cut: %.3f mm without boundary rows, %.3f mm with the rim" % (beyond["off"], beyond["rim"]))
+    assert abs(beyond["rim"]) < 0.05
+    assert beyond["off"] > 2 * abs(beyond["rim"]) + 0.1
+    with pytest.raises(carpus.InvalidInput, match=r"^fit: data boundary point 1 has a non-finite coordinate$"):
+        fit.fit_surface(truth.vertices, G, data_boundary=[[0, 0, 0], [0, math.nan, 0]])

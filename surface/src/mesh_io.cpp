@@ -1594,6 +1594,24 @@ bool isMeshFileExtension(const std::string& path) {
          ext == ".wrl";
 }
 
+std::vector<int> boundaryVertexIndices(const PolygonMesh& mesh) {
+  std::unordered_map<std::uint64_t, int> uses;
+  for (const auto& f : mesh.faces)
+    for (std::size_t k = 0; k < f.size(); ++k) {
+      const auto a = static_cast<std::uint32_t>(f[k]), b = static_cast<std::uint32_t>(f[(k + 1) % f.size()]);
+      ++uses[(static_cast<std::uint64_t>(std::min(a, b)) << 32) | std::max(a, b)];
+    }
+  std::vector<int> out;
+  for (const auto& [key, n] : uses)
+    if (n == 1) {
+      out.push_back(static_cast<int>(key >> 32));
+      out.push_back(static_cast<int>(key & 0xffffffffu));
+    }
+  std::sort(out.begin(), out.end());
+  out.erase(std::unique(out.begin(), out.end()), out.end());
+  return out;
+}
+
 PolygonMesh parseMesh(std::string_view content, const std::string& name, const MeshReadOptions& options) {
   const std::string ext = lowerExtension(name);
   if (!isMeshFileExtension(name))

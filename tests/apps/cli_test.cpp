@@ -360,6 +360,35 @@ TEST_F(CliTest, DemoRunsTheWristPipelineAndRecoversThePhantomMotion) {
 
 }  // namespace
 
+// An open mesh (the phantom radius's truth, 135k vertices, cut at z = -22 mm) with the open radius
+// generator: the mesh's rim becomes the data boundary, and the fitted surface ends at the cut.
+TEST_F(CliTest, FitOfAnOpenMeshUsesItsRimAsTheDataBoundary) {
+  carpusJson("phantom --shape radius --spacing-mm 0.3 -o rad");
+  const json f = carpusJson("fit rad/truth.ply -g rad/generator.obj -o rad.surface --levels 1 -q");
+  EXPECT_GT(f["data_boundary_points"].get<int>(), 50);
+  EXPECT_LT(f["uncovered_fraction"].get<double>(), 0.01);
+  // The lowest z of a tessellation written as OBJ text ("v x y z" lines).
+  auto lowestZ = [&](const std::string& obj) {
+    std::istringstream in(readText(dir_ / obj));
+    std::string line;
+    double z = 1e300;
+    while (std::getline(in, line))
+      if (line.rfind("v ", 0) == 0) {
+        std::istringstream v(line.substr(2));
+        double x, y, zz;
+        v >> x >> y >> zz;
+        z = std::min(z, zz);
+      }
+    return z;
+  };
+  carpusJson("tessellate rad.surface -o rad_fit.obj");
+  const double lowest = lowestZ("rad_fit.obj");
+  // Level 1 alone ends 0.02 mm below the cut (0.43 mm with --boundary-weight 0; tests/fit compares
+  // the two on all levels).
+  EXPECT_NEAR(lowest, -22.0, 0.1) << "the fitted open end should stop at the cut";
+  expectFailure(carpus("fit rad/truth.ply -g rad/generator.obj -o x.surface --boundary-weight -1"), 2, {"boundary-weight"});
+}
+
 TEST_F(CliTest, PhantomFitDistancePipeline) {
   const json ph = carpusJson("phantom --shape lunate --noise-mm 0.02 --seed 4 -o ph");
   ASSERT_GT(ph["points"].get<int>(), 1000);
@@ -381,6 +410,8 @@ TEST_F(CliTest, PhantomFitDistancePipeline) {
   ASSERT_EQ(wrong["warnings"].size(), 1u);
   EXPECT_NE(wrong["warnings"][0].get<std::string>().find("topology (genus 1"), std::string::npos)
       << wrong["warnings"][0].get<std::string>();
+  // Point files have no boundary; the closed lunate generator takes none either.
+  EXPECT_EQ(f["data_boundary_points"].get<int>(), 0);
   const json d = carpusJson("distance lun.surface ph/points.xyz -o d.csv --threads 2");
   EXPECT_EQ(d["count"].get<int>(), ph["points"].get<int>());
   EXPECT_NEAR(d["mean_abs_mm"].get<double>(), mean, 1e-9);  // the same exact closest points as the fit's report

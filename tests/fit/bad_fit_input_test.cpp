@@ -91,6 +91,13 @@ TEST(BadFitInput, BadOptions) {
   o.coarseTolerance = std::numeric_limits<double>::quiet_NaN();
   EXPECT_EQ(error(o), "fit: coarseTolerance must be >= 0");
   o = FitOptions{};
+  o.boundaryWeight = -0.5;
+  EXPECT_EQ(error(o), "fit: boundaryWeight must be a finite weight >= 0, got -0.5");
+  o = FitOptions{};
+  o.dataBoundary = Eigen::MatrixX3d::Zero(3, 3);
+  o.dataBoundary(2, 1) = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_EQ(error(o), "fit: data boundary point 2 has a non-finite coordinate");
+  o = FitOptions{};
   o.coherenceCell = -0.5;
   EXPECT_EQ(error(o), "fit: coherenceCell must be a finite size >= 0 mm, got -0.5");
   o.coherenceCell = std::numeric_limits<double>::infinity();

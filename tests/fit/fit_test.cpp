@@ -147,6 +147,84 @@ TEST(Fit, RealCarpalBonesWithTheirTypeGenerators) {
   }
 }
 
+// The real distal radius (control 1; an open mesh cut at the field of view, 35,847 vertices) with
+// the radius generator and two refinement steps. Its 215 rim vertices are the data's boundary: with
+// them the alignment matches the generator's open end to the cut, and the boundary rows end the
+// surface there. Without them the open end landed on the radial side and the closed end domed 9 mm
+// beyond the cut (4.9% of the surface farther than 4 mm from any data point).
+TEST(Fit, RealDistalRadiusEndsAtItsCut) {
+  const std::string file = std::string(CARPUS_SHARED_DATA_DIR) + "/manske-carpal/ControlSample1_R_Radius_Mesh.vtk";
+  if (!std::filesystem::exists(file)) GTEST_SKIP() << "real bone data not found at " << file << " (../shared/data absent)";
+  const PolygonMesh mesh = readMesh(file);
+  const std::vector<int> rim = boundaryVertexIndices(mesh);
+  ASSERT_GT(rim.size(), 100u);
+  FitOptions o;
+  o.surface.levels = 2;
+  o.dataBoundary.resize(static_cast<Eigen::Index>(rim.size()), 3);
+  for (std::size_t k = 0; k < rim.size(); ++k) o.dataBoundary.row(static_cast<Eigen::Index>(k)) = mesh.vertices.row(rim[k]);
+  const Polyhedron g = readPolyhedron(std::string(CARPUS_SOURCE_DIR) + "/data/generators/radius.obj");
+  const FitResult r = fitSurface(mesh.vertices, g, o);
+  ASSERT_NE(r.status, Status::NumericalIssue) << r.message;
+  // Data-to-surface: all points, and all but the rim (the jagged marching-cubes cut, which the smooth
+  // boundary curve does not follow).
+  std::vector<char> onRim(static_cast<std::size_t>(mesh.nVertices()), 0);
+  for (int v : rim) onRim[static_cast<std::size_t>(v)] = 1;
+  double maxInner = 0;
+  for (Eigen::Index i = 0; i < r.distances.size(); ++i)
+    if (!onRim[static_cast<std::size_t>(i)]) maxInner = std::max(maxInner, r.distances[i]);
+  // Surface-to-data: the fitted boundary against the rim.
+  const Tessellation T = tessellate(r.surface, 6);
+  double boundaryGap = 0;
+  for (int v : boundaryVertexIndices(T.mesh)) {
+    const Eigen::RowVector3d x = T.mesh.vertices.row(v);
+    boundaryGap = std::max(boundaryGap, std::sqrt((o.dataBoundary.rowwise() - x).rowwise().squaredNorm().minCoeff()));
+  }
+  std::printf("real distal radius: %d points (%zu on the rim), mean %.4f, max %.4f (%.4f off the rim) mm, fitted "
+              "boundary within %.3f mm of the rim, %.2f%% uncovered, %.1f s\n",
+              mesh.nVertices(), rim.size(), r.final.meanMm, r.final.maxMm, maxInner, boundaryGap,
+              100 * r.uncoveredFraction, r.seconds);
+  EXPECT_LT(r.uncoveredFraction, 0.01);
+  EXPECT_LE(r.final.meanMm, 0.03);
+  EXPECT_LE(maxInner, 0.2);
+  EXPECT_LT(r.final.maxMm, 0.3);  // measured 0.25 mm, at the rim
+  EXPECT_LT(boundaryGap, 0.5);  // measured 0.29 mm: the rim vertices are 0.25-0.5 mm apart
+}
+
+// The open end of a fitted truncated bone stops where its data stop. Phantom radius (CT-style, 1 mm
+// slices; the lowest slice 0.1 mm above the cut): with the default boundary rows (pulled to the
+// nearest data) or with the lowest slice's points as the data boundary, the fitted surface reaches
+// less than 0.1 mm below the lowest slice; without them it ran on 0.8 mm below it.
+TEST(Fit, OpenEndStopsWhereTheDataStop) {
+  const PhantomCase c = makeCase("radius");
+  const double zData = c.ct.points.col(2).minCoeff();
+  ASSERT_GT(zData, c.shape.cutHeight());
+  double overshoot[3];
+  for (int variant = 0; variant < 3; ++variant) {
+    FitOptions o;
+    if (variant == 0) o.boundaryWeight = 0;
+    if (variant == 2) {
+      std::vector<Eigen::Index> low;
+      for (Eigen::Index i = 0; i < c.ct.points.rows(); ++i)
+        if (c.ct.points(i, 2) < zData + 0.05) low.push_back(i);
+      o.dataBoundary.resize(static_cast<Eigen::Index>(low.size()), 3);
+      for (std::size_t k = 0; k < low.size(); ++k) o.dataBoundary.row(static_cast<Eigen::Index>(k)) = c.ct.points.row(low[k]);
+    }
+    const FitResult r = fitSurface(c.ct.points, c.generator, o);
+    ASSERT_NE(r.status, Status::NumericalIssue) << r.message;
+    const Tessellation T = tessellate(r.surface, 6);
+    overshoot[variant] = zData - T.mesh.vertices.col(2).minCoeff();
+    double two, haus;
+    truthDistances(r.surface, c.shape, &two, &haus);
+    std::printf("radius, %s: open end %.3f mm beyond the lowest slice, mean %.4f, two-sided %.4f, hausdorff %.3f mm\n",
+                variant == 0 ? "no boundary rows" : variant == 1 ? "boundary rows (nearest data)" : "data boundary = lowest slice",
+                overshoot[variant], r.final.meanMm, two, haus);
+    EXPECT_LT(r.final.meanMm, 1.3 * c.ct.noiseFloor);
+  }
+  EXPECT_GT(overshoot[0], 0.4);
+  EXPECT_LT(overshoot[1], 0.1);
+  EXPECT_LT(overshoot[2], 0.1);
+}
+
 // The issue's phantom goals on the other shapes, with their own generators (genus 1 and an open
 // boundary included): mean <= 1.3 x the noise floor, two-sided mean to the truth <= 0.02 mm, Hausdorff
 // <= 0.15 mm. Met by the capitate and the torus; the open radius meets the first two (1.28 x, 0.019 mm).
@@ -159,7 +237,7 @@ TEST(Fit, PhantomShapesOfEveryTopologyMeetTheAccuracyGoals) {
     double meanFloors, twoSided, hausdorff;
   };
   for (const Limits& l : {Limits{"lunate", 1.3, 0.02, 0.45}, Limits{"capitate", 1.3, 0.02, 0.15},
-                          Limits{"torus", 1.3, 0.02, 0.15}, Limits{"radius", 1.3, 0.02, 1.0}}) {
+                          Limits{"torus", 1.3, 0.02, 0.15}, Limits{"radius", 1.3, 0.02, 0.6}}) {
     const char* name = l.name;
     const PhantomCase c = makeCase(name);
     const FitResult r = fitSurface(c.ct.points, c.generator);

@@ -1169,3 +1169,32 @@ TEST(AtomicFile, StaleTemporaryFilesOfDeadProcessesAreRemoved) {
   EXPECT_TRUE(fs::is_empty(dir.path() / "sub"));
   EXPECT_EQ(carpus::removeStaleTemporaryFiles((dir.path() / "absent").string()), 0);
 }
+
+// Boundary vertices: a closed cube has none; a 3x3 grid of quads has its 12 rim vertices (not the 4
+// inner ones); an open tube (4 x 2 quads around an axis) has its two rims of 4.
+TEST(MeshBoundary, VerticesOnEdgesOfExactlyOneFace) {
+  carpus::PolygonMesh cube;
+  cube.vertices.resize(8, 3);
+  for (int i = 0; i < 8; ++i) cube.vertices.row(i) << (i & 1), (i >> 1) & 1, (i >> 2) & 1;
+  cube.faces = {{0, 2, 3, 1}, {4, 5, 7, 6}, {0, 1, 5, 4}, {2, 6, 7, 3}, {0, 4, 6, 2}, {1, 3, 7, 5}};
+  EXPECT_TRUE(carpus::boundaryVertexIndices(cube).empty());
+
+  carpus::PolygonMesh grid;
+  grid.vertices.resize(16, 3);
+  for (int i = 0; i < 4; ++i)
+    for (int j = 0; j < 4; ++j) grid.vertices.row(4 * i + j) << i, j, 0;
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) grid.faces.push_back({4 * i + j, 4 * (i + 1) + j, 4 * (i + 1) + j + 1, 4 * i + j + 1});
+  const std::vector<int> rim = carpus::boundaryVertexIndices(grid);
+  EXPECT_EQ(rim.size(), 12u);
+  for (int inner : {5, 6, 9, 10}) EXPECT_EQ(std::count(rim.begin(), rim.end(), inner), 0) << inner;
+  EXPECT_TRUE(std::is_sorted(rim.begin(), rim.end()));
+
+  carpus::PolygonMesh tube;
+  tube.vertices.resize(12, 3);
+  for (int r = 0; r < 3; ++r)
+    for (int k = 0; k < 4; ++k) tube.vertices.row(4 * r + k) << std::cos(k * 1.5707963), std::sin(k * 1.5707963), r;
+  for (int r = 0; r < 2; ++r)
+    for (int k = 0; k < 4; ++k) tube.faces.push_back({4 * r + k, 4 * r + (k + 1) % 4, 4 * (r + 1) + (k + 1) % 4, 4 * (r + 1) + k});
+  EXPECT_EQ(carpus::boundaryVertexIndices(tube), (std::vector<int>{0, 1, 2, 3, 8, 9, 10, 11}));
+}

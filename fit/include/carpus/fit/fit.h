@@ -54,6 +54,14 @@ struct FitOptions {
   /// a block of 3x3x3 cells of this size (mm) around it, so a feature the surface does not yet reach keeps
   /// its weight while a spurious point among surface points does not; 0 = plain residuals.
   double coherenceCell = 0.2;
+  /// Robust scheme, surfaces with an open boundary: total weight, as a fraction of all data points'
+  /// weight, of the rows that pull the boundary curve (4 samples per boundary edge) to its nearest
+  /// data points, so that an open end stops where the data stop; 0 = off (the seed's fit).
+  double boundaryWeight = 0.01;
+  /// Points on the data's own open boundary (e.g. the boundary vertices of a bone mesh cut at the
+  /// scan's field of view), or none. With an open generator, the alignment matches the surface's
+  /// boundary to them and the boundary rows pull to them instead of to the nearest data.
+  Eigen::MatrixX3d dataBoundary;
   int coherenceMinPoints = 6;      ///< robust scheme: fewer points in the block = plain residual
   int threads = 0;                 ///< 0 = all cores
   std::function<void(const std::string&)> progress;  ///< one line per level (may be empty)

@@ -32,6 +32,10 @@ PolygonMesh parseMesh(std::string_view content, const std::string& name,
 /// True when `path` has an extension readMesh() understands.
 bool isMeshFileExtension(const std::string& path);
 
+/// Indices (ascending) of the vertices on a boundary edge of `mesh` (an edge of exactly one face),
+/// e.g. a bone surface cut at a scan's field of view. Empty for a closed mesh or one without faces.
+std::vector<int> boundaryVertexIndices(const PolygonMesh& mesh);
+
 enum class PlyEncoding { Binary, Ascii };
 
 struct MeshWriteOptions {
