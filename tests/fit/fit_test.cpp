@@ -227,10 +227,10 @@ TEST(Fit, OpenEndStopsWhereTheDataStop) {
 
 // The phantom goals on the other shapes, with their own generators (genus 1 and an open
 // boundary included): mean <= 1.3 x the noise floor, two-sided mean to the truth <= 0.02 mm, Hausdorff
-// <= 0.15 mm. Met by the capitate and the torus; the open radius meets the first two (1.28 x, 0.019 mm).
-// Not yet met: the Hausdorff distance of the lunate (0.31 mm) and of the radius (0.71 mm, at the
-// articular cap between the last slices); for those the test holds today's figures with a margin, so a
-// regression still fails.
+// <= 0.15 mm. Met by the capitate and the torus; the open radius meets the first two (1.27 x, 0.013 mm).
+// Not yet met: the Hausdorff distance of the lunate (0.31 mm) and of the radius (0.47 mm, at the
+// articular end beyond the outermost slice; 0.71 mm at the open end before the boundary rows); for
+// those the test holds today's figures with a margin, so a regression still fails.
 TEST(Fit, PhantomShapesOfEveryTopologyMeetTheAccuracyGoals) {
   struct Limits {
     const char* name;
