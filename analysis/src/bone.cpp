@@ -16,8 +16,6 @@ struct Bone::Impl {
   std::optional<ManifoldSurface> surface;
   std::optional<SurfaceQuery> query;       // smooth bones: exact answers
   std::optional<TriangleMeshQuery> mesh;   // mesh bones: the mesh, exact answers (unset for smooth bones)
-  std::optional<TriangleMeshQuery> cull;   // smooth bones: a coarse tessellation for culling
-  double cullError = 0;                    // its padded distance bound to the smooth surface
   // Distance grid (bone frame): lower bounds of the distance to the bone at cell centres, for O(1)
   // rejection of far points: d(x) >= grid(c) - |x - c| (distance is 1-Lipschitz).
   Eigen::Vector3d gridOrigin = Eigen::Vector3d::Zero();  // centre of cell (0, 0, 0)
@@ -163,19 +161,21 @@ Bone Bone::fromSurface(const std::string& name, const ManifoldSurface& surface, 
   impl->normals = tess.mesh.normals;
   impl->triangles = toTriangles(tess.mesh);
   impl->sites = tess.sites;
-  // Tessellation errors (sample triangles, coarse culling triangles): see tessellationGap(); the
-  // culling mesh has 2 cells per quad side, so a ball of the cut-off radius meets few triangles.
+  // Tessellation errors (sample triangles, the coarse mesh of the distance grid): see tessellationGap().
   const double ratio = static_cast<double>(options.indexResolution) / options.resolution;
   impl->tessError = std::max(tessellationGap(surface, tess), impl->query->tessellationError() * ratio * ratio);
+  // The distance grid's lower bounds come from a coarse tessellation (2 cells per quad side), padded by
+  // its distance bound to the smooth surface.
   const Tessellation coarse = tessellate(surface, std::min(2, options.resolution));
-  impl->cull.emplace(coarse.mesh, "bone '" + name + "'");
+  const TriangleMeshQuery gridMesh(coarse.mesh, "bone '" + name + "'");
   const double coarseRatio = static_cast<double>(options.indexResolution) / std::min(2, options.resolution);
-  impl->cullError = std::max(tessellationGap(surface, coarse), impl->query->tessellationError() * coarseRatio * coarseRatio);
+  const double gridMeshError =
+      std::max(tessellationGap(surface, coarse), impl->query->tessellationError() * coarseRatio * coarseRatio);
   impl->bounds = Eigen::AlignedBox3d(impl->samples.colwise().minCoeff().transpose(),
                                      impl->samples.colwise().maxCoeff().transpose());
   impl->bounds.min().array() -= impl->tessError;
   impl->bounds.max().array() += impl->tessError;
-  impl->buildGrid(*impl->cull, impl->cullError, kGridMargin, kGridStep);
+  impl->buildGrid(gridMesh, gridMeshError, kGridMargin, kGridStep);
   impl->buildTraversal();
   return Bone(std::move(impl));
 }
@@ -216,9 +216,9 @@ std::optional<BoneFoot> Bone::closestPoint(const Eigen::Vector3d& x, double maxD
     return fromMeshPoint(*p);
   }
   if (std::isfinite(maxDistance)) {
-    // Cheap rejections first: the padded box, then the sample triangles within the padded radius.
+    // Cheap rejections first: the padded box, then the certified cut-off test on the query's index
+    // (as in closestPointSeeded; a test on the coarse culling mesh before it cost ~15% more map time).
     if (m.bounds.exteriorDistance(x) > maxDistance) return std::nullopt;
-    if (!m.cull->anyWithin(x, maxDistance + m.cullError)) return std::nullopt;
     if (!m.query->mayBeWithin(x, maxDistance)) return std::nullopt;
   }
   const ClosestPoint c = m.query->closestPoint(x);
