@@ -145,6 +145,38 @@ TEST(ClosestPoint, MatchesBruteForceInABandAndStaysWithinTheTessellationBound) {
   }
 }
 
+// closestPointSeeded (a certified global query that starts from a seed's basin, as the joint-space
+// maps use it with the foot of a neighbouring sample) gives the exhaustive answer: seeds from the foot
+// of a point 0.3 mm away (the warm foot then usually stands for its own tessellation triangle) and
+// from an unrelated quad.
+TEST(ClosestPoint, SeededQueriesMatchBruteForceFromNearAndFarSeeds) {
+  for (const PolygonMesh& m : {genus1Mesh(), genus2Mesh()}) {
+    const ManifoldSurface S = makeSurface(m);
+    const SurfaceQuery Q(S);
+    const BruteForce brute(Q, 12);
+    std::mt19937 rng(5);
+    std::uniform_real_distribution<double> u(-3, 3);
+    std::normal_distribution<double> g(0, 1);
+    const int n = 3000;
+    const auto sites = randomPoints(S.nQuads(), n, 13);
+    double worstNear = 0, worstFar = 0;
+    for (int i = 0; i < n; ++i) {
+      const Eigen::Vector3d x = S.position(sites[i]) + u(rng) * S.normal(sites[i]);
+      const Eigen::Vector3d neighbour = x + 0.3 * Eigen::Vector3d(g(rng), g(rng), g(rng)).normalized();
+      const SurfacePoint nearSeed = Q.closestPoint(neighbour).foot;
+      const SurfacePoint farSeed = sites[(i * 7919 + 17) % n];
+      const ClosestPoint ref = brute(x, 1.0);
+      const ClosestPoint a = Q.closestPointSeeded(x, nearSeed), b = Q.closestPointSeeded(x, farSeed);
+      ASSERT_LE(a.distance, ref.distance + 1e-9) << "point " << i;
+      ASSERT_LE(b.distance, ref.distance + 1e-9) << "point " << i;
+      worstNear = std::max(worstNear, std::abs(a.distance - ref.distance));
+      worstFar = std::max(worstFar, std::abs(b.distance - ref.distance));
+    }
+    EXPECT_LT(worstNear, 1e-9);
+    EXPECT_LT(worstFar, 1e-9);
+  }
+}
+
 TEST(ClosestPoint, CentreOfANearSphereAndFarPoints) {
   const ManifoldSurface S = makeSurface(cubeMesh(), 2);
   const SurfaceQuery Q(S);
