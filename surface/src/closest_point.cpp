@@ -504,9 +504,9 @@ struct SurfaceQuery::Impl {
     int nearChecks = 0;
     constexpr int kMaxNearChecks = 4;
     // The warm region is the best so far (a tight bound: candidates that cannot beat it are not
-    // refined). It does not stand for any candidate's region: the candidates that could be closer
-    // are refined exactly as in the cold search, so the answer is the cold one, or the warm one when
-    // that is closer.
+    // refined). It stands only for the candidate whose parameter triangle holds the warm foot (below);
+    // the other candidates that could be closer are refined exactly as in the cold search, so the
+    // answer is the cold one, or the warm one when that is closer.
     bool warmPlaced = false;
     if (warm) {
       best = *warm;

@@ -60,7 +60,8 @@ struct FitOptions {
   double boundaryWeight = 0.01;
   /// Points on the data's own open boundary (e.g. the boundary vertices of a bone mesh cut at the
   /// scan's field of view), or none. With an open generator, the alignment matches the surface's
-  /// boundary to them and the boundary rows pull to them instead of to the nearest data.
+  /// boundary to them and the boundary rows pull to them instead of to the nearest data. Ignored for a
+  /// closed generator.
   Eigen::MatrixX3d dataBoundary;
   int coherenceMinPoints = 6;      ///< robust scheme: fewer points in the block = plain residual
   int threads = 0;                 ///< 0 = all cores

@@ -67,8 +67,9 @@ class SurfaceQuery {
   ClosestPoint closestPoint(const Eigen::Vector3d& x) const;
   /// Globally closest point, warm-started: the region around `seed` (e.g. a neighbouring query's foot)
   /// is refined first and its distance bounds the BVH culling radius, so the candidate search is
-  /// tight; every other region that could be closer is still refined (the same certificate as
-  /// closestPoint). The answer is closestPoint's (to the Newton tolerance, ~1e-12 mm), for any seed.
+  /// tight; the candidate triangle holding the refined seed foot counts as refined, and every other
+  /// region that could be closer is still refined (the same certificate as closestPoint). The answer
+  /// is closestPoint's (to the Newton tolerance, ~1e-12 mm) or closer, for any seed.
   ClosestPoint closestPointSeeded(const Eigen::Vector3d& x, const SurfacePoint& seed) const;
   /// Local refinement from a seed (e.g. the previous foot point): no BVH query. Finds the closest
   /// point of the region around the seed; the global answer when the seed is near it.
