@@ -16,7 +16,7 @@ struct FitArgs {
   std::string points, generator, output, report, scheme = "robust", k = "2";
   int levels = 3, refinement = 1, threads = 0, maxIterations = fit::FitOptions{}.maxIterations;
   double boundaryWeight = fit::FitOptions{}.boundaryWeight;
-  bool quiet = false, dense = false;
+  bool quiet = false, dense = false, shapePrior = false;
   bool refinementGiven = false;
 };
 
@@ -51,6 +51,7 @@ int runFit(const FitArgs& a) {
   o.threads = a.threads;
   o.boundaryWeight = a.boundaryWeight;
   o.maxIterations = a.maxIterations;
+  o.shapePrior = a.shapePrior;
   if (!a.quiet) o.progress = [](const std::string& line) { std::cerr << "carpus fit: " << line << std::endl; };
   const fit::FitResult r = fitSurface(X, G, o);
   if (r.status == Status::NumericalIssue) throw InvalidInput(a.points + ": fit failed: " + r.message);
@@ -114,6 +115,9 @@ CommandRunner setupFit(CLI::App& app) {
   app.add_flag("--dense", a->dense,
                "Preset for one dense scan (mesh vertices, 10k-100k points): 2 refinement steps unless --refinement "
                "is given, point-to-plane levels 1-2 on even subsamples, coarse levels stopped early (docs/fit.md)");
+  app.add_flag("--shape-prior", a->shapePrior,
+               "Robust scheme: keep the generator's curvature where data are missing (centroid constraints toward "
+               "the generator's umbrella vectors instead of zero)");
   app.add_flag("-q,--quiet", a->quiet, "No progress lines on stderr");
   app.footer("Prints one line of JSON with status, levels and final (iterations, seconds, mean_mm, rms_mm, "
              "p95_mm, max_mm, ci95_mm); a progress line per level goes to stderr.");

@@ -206,7 +206,7 @@ Sparse umbrella(const PolyhedronTopology& T) {
 bool solveLevel(const std::vector<SparseWeights>& rows, const std::vector<SurfacePoint>& feet,
                 const Eigen::MatrixX3d& normals, double tau, const Eigen::VectorXd& w, const Eigen::MatrixX3d& D,
                 const Sparse& reg, double mu, const std::vector<int>& freeIndex, int nFree,
-                Eigen::MatrixX3d& X) {
+                Eigen::MatrixX3d& X, const Eigen::MatrixX3d* regRhs = nullptr) {
   const bool coupled = tau < 1.0;
   const int b = coupled ? 3 : 1;  // scalar unknowns per free DOF
   const Eigen::Index dim = static_cast<Eigen::Index>(b) * nFree;
@@ -352,6 +352,13 @@ bool solveLevel(const std::vector<SparseWeights>& rows, const std::vector<Surfac
       } else {
         for (int c = 0; c < 3; ++c) (coupled ? rhs(3 * fi + c, 0) : rhs(fi, c)) -= it.value() * X(it.col(), c);
       }
+    }
+  // The regulariser's own right-hand side (a target other than zero), per DOF.
+  if (regRhs)
+    for (std::size_t i = 0; i < freeIndex.size(); ++i) {
+      const int f = freeIndex[i];
+      if (f < 0) continue;
+      for (int c = 0; c < 3; ++c) (coupled ? rhs(3 * f + c, 0) : rhs(f, c)) += (*regRhs)(static_cast<Eigen::Index>(i), c);
     }
   // The scalar matrix: column b j + c holds rows b i + r of every block (i, j).
   Sparse N(dim, dim);
@@ -887,6 +894,10 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
     report(0, o.alignIterations, secondsSince(ta), project(S, D, nullptr, o.threads));
   }
 
+  // The centroid constraints' target (robust scheme, FitOptions::shapePrior): the umbrella vectors of
+  // the aligned generator's own surface, not zero.
+  const bool shapePrior = o.scheme == Scheme::Robust && o.shapePrior;
+  const Eigen::MatrixX3d generator0 = S.generatorPositions(), manifold0 = S.manifoldPositions();
   const std::vector<SurfacePoint> edgeSites =
       o.scheme == Scheme::Robust && o.boundaryWeight > 0 ? boundarySites(S, 4) : std::vector<SurfacePoint>{};
   Projection P;
@@ -939,7 +950,7 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
                     : level == 2 ? S.manifoldVertexWeights(P.feet[r])
                                  : S.controlPointWeights(P.feet[r]);
         });
-        Eigen::MatrixX3d X;
+        Eigen::MatrixX3d X, regTarget;
         Sparse reg;
         std::vector<int> freeIndex;
         int nFree = 0;
@@ -948,7 +959,14 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
           const PolyhedronTopology& T = level == 1 ? S.topology().generator : S.topology().manifold;
           X = level == 1 ? S.generatorPositions() : S.manifoldPositions();
           const Sparse L = umbrella(T);
-          reg = (o.beta * o.beta * perPoint / T.nVertices()) * Sparse(L.transpose() * L);
+          const double c = o.beta * o.beta * perPoint / T.nVertices();
+          reg = c * Sparse(L.transpose() * L);
+          if (shapePrior) {
+            // c |L x - L x_0|^2: the umbrella vectors of the aligned generator's surface (x_0) as the
+            // target instead of zero.
+            const Eigen::MatrixX3d& X0 = level == 1 ? generator0 : manifold0;
+            regTarget = c * (L.transpose() * (L * X0));
+          }
           freeIndex.resize(T.nVertices());
           std::iota(freeIndex.begin(), freeIndex.end(), 0);
           nFree = T.nVertices();
@@ -1014,7 +1032,8 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
         // Point-to-plane on the polyhedron levels; level 3 stays point-to-point: its coupled x, y, z
         // system (3 x 25 unknowns per chart) costs ~10x more to factorise than three right-hand sides.
         const double tau = o.scheme == Scheme::Robust && level <= 2 ? o.tangentWeight : 1.0;
-        if (nFree == 0 || !solveLevel(rows, *feet, *normals, tau, *weights, *target, reg, mu, freeIndex, nFree, X)) {
+        if (nFree == 0 || !solveLevel(rows, *feet, *normals, tau, *weights, *target, reg, mu, freeIndex, nFree, X,
+                                      level <= 2 && shapePrior ? &regTarget : nullptr)) {
           res.status = Status::NumericalIssue;
           res.message = "level " + std::to_string(level) + ": the least-squares system could not be solved";
           break;

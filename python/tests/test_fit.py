@@ -112,6 +112,18 @@ def test_register_recovers_a_known_motion(lunate, lunate_fit):
     assert math.degrees((kin.RigidTransform(R, t).inverse() @ a.transform).rotation_angle) < 0.1
 
 
+def test_shape_prior_changes_only_what_the_data_leave_open(lunate, lunate_points, lunate_fit):
+    """shape_prior=True keeps the generator's curvature where data are missing; on a complete scan the fit
+    to the data stays as close (RMS within 10%) while the surface differs from the default fit."""
+    G = fit.phantom_generator(lunate)
+    r = fit.fit_surface(lunate_points, G, shape_prior=True)
+    assert r.status != carpus.Status.NumericalIssue, r.message
+    assert r.final.rms_mm < 1.1 * lunate_fit.final.rms_mm + 1e-4
+    V0 = lunate_fit.surface.tessellate(4)[0]
+    V1 = r.surface.tessellate(4)[0]
+    assert V0.shape == V1.shape and np.abs(V1 - V0).max() > 1e-4
+
+
 def test_errors_carry_the_cpp_message(lunate, lunate_fit):
     with pytest.raises(carpus.InvalidInput, match=r"unknown phantom shape 'femur'; known shapes: scaphoid, lunate"):
         fit.make_shape("femur")

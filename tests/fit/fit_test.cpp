@@ -254,7 +254,8 @@ TEST(Fit, PhantomShapesOfEveryTopologyMeetTheAccuracyGoals) {
 }
 
 // A 2.5 mm-deep cap with no data (along the scaphoid's longest extent) is filled smoothly: mean distance
-// to the truth of the fitted surface inside the missing region <= 0.25 mm (the issue's goal).
+// to the truth of the fitted surface inside the missing region <= 0.25 mm (the issue's goal), and
+// closer still with the shape prior.
 TEST(Fit, MissingCapIsFilledCloseToTheTruth) {
   PhantomShape shape = makeShape("scaphoid");
   const PolygonMesh tm = truthMesh(shape, 0.5);
@@ -272,23 +273,35 @@ TEST(Fit, MissingCapIsFilledCloseToTheTruth) {
   o.missingHalfSpaces = {cap};
   const CtSampling ct = sampleCt(shape, o);
   const Polyhedron g = Polyhedron::fromMesh(phantomGenerator(shape), "scaphoid generator");
-  const FitResult r = fitSurface(ct.points, g);
-  ASSERT_NE(r.status, Status::NumericalIssue) << r.message;
-  const Tessellation T = tessellate(r.surface, 6);
-  double sum = 0, worst = 0;
-  int count = 0;
-  for (int v = 0; v < T.mesh.nVertices(); ++v) {
-    const Eigen::Vector3d x = T.mesh.vertices.row(v).transpose();
-    if (cap.normal.normalized().dot(x) <= cap.offset) continue;
-    const double d = std::abs(shape.signedDistanceToTruth(x));
-    sum += d;
-    worst = std::max(worst, d);
-    ++count;
+  // Default, then with the generator's umbrella vectors as the centroid constraints' target
+  // (FitOptions::shapePrior), which keeps the generator's curvature where the data are missing.
+  double mean[2];
+  for (int prior = 0; prior < 2; ++prior) {
+    FitOptions fo;
+    fo.shapePrior = prior == 1;
+    const FitResult r = fitSurface(ct.points, g, fo);
+    ASSERT_NE(r.status, Status::NumericalIssue) << r.message;
+    const Tessellation T = tessellate(r.surface, 6);
+    double sum = 0, worst = 0;
+    int count = 0;
+    for (int v = 0; v < T.mesh.nVertices(); ++v) {
+      const Eigen::Vector3d x = T.mesh.vertices.row(v).transpose();
+      if (cap.normal.normalized().dot(x) <= cap.offset) continue;
+      const double d = std::abs(shape.signedDistanceToTruth(x));
+      sum += d;
+      worst = std::max(worst, d);
+      ++count;
+    }
+    ASSERT_GT(count, 50);
+    mean[prior] = sum / count;
+    std::printf("missing 2.5 mm cap%s: %d points, %d surface samples in the cap, mean error %.4f, max %.4f mm, data mean %.4f mm\n",
+                prior ? " (shape prior)" : "", static_cast<int>(ct.points.rows()), count, mean[prior], worst, r.final.meanMm);
+    EXPECT_LT(r.final.meanMm, 1.3 * ct.noiseFloor);
   }
-  ASSERT_GT(count, 50);
-  std::printf("missing 2.5 mm cap: %d points, %d surface samples in the cap, mean error %.4f, max %.4f mm\n",
-              static_cast<int>(ct.points.rows()), count, sum / count, worst);
-  EXPECT_LT(sum / count, 0.25);
+  EXPECT_LT(mean[0], 0.25);
+  // Measured 0.190 and 0.116 mm.
+  EXPECT_LT(mean[1], 0.15);
+  EXPECT_LT(mean[1], 0.8 * mean[0]);
 }
 
 // 2% spurious points inside the bone (on the slices, as segmentation leaves them) change the fit's

@@ -33,6 +33,12 @@ struct FitOptions {
   /// Alignment starts whose RMS is within this fraction of the best count as ties (a nearly symmetric
   /// bone turned by 180 degrees); of those, the one that turns the generator least is taken.
   double alignTies = 0.1;
+  /// Robust scheme: the centroid constraints keep each vertex's umbrella vector (vertex minus the mean
+  /// of its neighbours) near the aligned generator's own instead of near zero (the seed's), so that
+  /// where data are missing the surface keeps the generator's curvature instead of flattening (a
+  /// missing 2.5 mm cap: 0.187 -> 0.116 mm mean error); off by default: on complete phantom scans it
+  /// changed the Hausdorff distances by -14% to +25% (docs/fit.md).
+  bool shapePrior = false;
   double beta = 0.05;              ///< centroid (umbrella) constraint weight per vertex, relative to one data point
   double alphaC = 1.0;             ///< weight of the 5x5 patch grid constraints (seed scheme), 1 = one data point
   double smoothness = 1e-3;        ///< thin-plate weight on each patch's control grid at level 3
