@@ -29,20 +29,20 @@ nlohmann::json levelJson(const fit::LevelReport& r) {
 int runFit(const FitArgs& a) {
   checkOutputPath(a.output);
   if (!a.report.empty()) checkOutputPath(a.report);
-  const Eigen::MatrixX3d X = readPointCloud(a.points);
+  // A mesh file is read once: its vertices are the points, and its boundary vertices (a bone cut at
+  // the field of view) guide an open generator's boundary.
+  const bool meshInput = isMeshFileExtension(a.points);
+  PolygonMesh mesh;
+  if (meshInput) mesh = readMesh(a.points);
+  const Eigen::MatrixX3d X = meshInput ? mesh.vertices : readPointCloud(a.points);
   const Polyhedron G = readPolyhedron(a.generator);
   fit::FitOptions o = a.dense ? fit::denseScanOptions() : fit::FitOptions{};
-  // A mesh with an open boundary (a bone cut at the field of view): its boundary vertices guide an
-  // open generator's boundary.
   int dataBoundaryPoints = 0;
-  if (isMeshFileExtension(a.points) && !G.topology.isClosed()) {
-    const PolygonMesh mesh = readMesh(a.points);
-    if (mesh.vertices.rows() == X.rows()) {
-      const std::vector<int> b = boundaryVertexIndices(mesh);
-      o.dataBoundary.resize(static_cast<Eigen::Index>(b.size()), 3);
-      for (std::size_t k = 0; k < b.size(); ++k) o.dataBoundary.row(static_cast<Eigen::Index>(k)) = X.row(b[k]);
-      dataBoundaryPoints = static_cast<int>(b.size());
-    }
+  if (meshInput && !G.topology.isClosed()) {
+    const std::vector<int> b = boundaryVertexIndices(mesh);
+    o.dataBoundary.resize(static_cast<Eigen::Index>(b.size()), 3);
+    for (std::size_t k = 0; k < b.size(); ++k) o.dataBoundary.row(static_cast<Eigen::Index>(k)) = X.row(b[k]);
+    dataBoundaryPoints = static_cast<int>(b.size());
   }
   o.levels = a.levels;
   o.scheme = a.scheme == "seed" ? fit::Scheme::Seed : fit::Scheme::Robust;

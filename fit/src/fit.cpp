@@ -597,24 +597,39 @@ Similarity align(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const FitO
     return std::sqrt(sum / static_cast<double>(std::max<Eigen::Index>(1, m)));
   };
 
+  // The data's closest points under sim (data into the generator frame: y = R^T (d - t) / s), the
+  // best 90% of them by distance, and their RMS in the data frame.
+  struct Trimmed {
+    std::vector<ClosestPoint> cp;
+    std::vector<std::pair<double, int>> byDist;  // (distance, data index), the `keep` nearest first
+    std::size_t keep = 0;
+    double rms = 0;
+  };
+  auto trimmed = [&](const Similarity& sim, const Eigen::MatrixX3d& data) {
+    Trimmed t;
+    const Eigen::MatrixX3d Y = ((data.rowwise() - sim.t.transpose()) * sim.R) / sim.s;
+    t.cp = Q.closestPoints(Y, o.threads);
+    t.byDist.resize(t.cp.size());
+    for (std::size_t i = 0; i < t.cp.size(); ++i) t.byDist[i] = {t.cp[i].distance, static_cast<int>(i)};
+    std::sort(t.byDist.begin(), t.byDist.end());
+    t.keep = std::max<std::size_t>(6, t.byDist.size() * 9 / 10);
+    double sum = 0;
+    for (std::size_t k = 0; k < t.keep; ++k) sum += t.byDist[k].first * t.byDist[k].first;
+    t.rms = std::sqrt(sum / static_cast<double>(t.keep)) * sim.s;
+    return t;
+  };
+
   auto icp = [&](Similarity sim, const Eigen::MatrixX3d& data, int iterations, double* outRms) {
     double err = 0;
     for (int it = 0; it < iterations; ++it) {
-      // Data into the generator frame: y = R^T (d - t) / s.
-      const Eigen::MatrixX3d Y = ((data.rowwise() - sim.t.transpose()) * sim.R) / sim.s;
-      const auto cp = Q.closestPoints(Y, o.threads);
-      std::vector<std::pair<double, int>> byDist(cp.size());
-      for (std::size_t i = 0; i < cp.size(); ++i) byDist[i] = {cp[i].distance, static_cast<int>(i)};
-      std::sort(byDist.begin(), byDist.end());
-      const std::size_t keep = std::max<std::size_t>(6, byDist.size() * 9 / 10);
+      const Trimmed t = trimmed(sim, data);
+      const std::size_t keep = t.keep;
       Eigen::MatrixX3d Qp(keep, 3), Dp(keep, 3);
-      double sum = 0;
       for (std::size_t k = 0; k < keep; ++k) {
-        Qp.row(k) = cp[byDist[k].second].position.transpose();
-        Dp.row(k) = data.row(byDist[k].second);
-        sum += byDist[k].first * byDist[k].first;
+        Qp.row(k) = t.cp[t.byDist[k].second].position.transpose();
+        Dp.row(k) = data.row(t.byDist[k].second);
       }
-      err = std::sqrt(sum / static_cast<double>(keep)) * sim.s;
+      err = t.rms;
       if (useBoundary) {
         Eigen::MatrixX3d Gb, Db;
         const double be = boundaryPairs(sim, Gb, Db);
@@ -634,15 +649,7 @@ Similarity align(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const FitO
       *outRms = err;
       if (useBoundary) {  // the score of the final similarity
         Eigen::MatrixX3d Gb, Db;
-        const Eigen::MatrixX3d Y = ((data.rowwise() - sim.t.transpose()) * sim.R) / sim.s;
-        const auto cp = Q.closestPoints(Y, o.threads);
-        std::vector<double> dd(cp.size());
-        for (std::size_t i = 0; i < cp.size(); ++i) dd[i] = cp[i].distance;
-        std::sort(dd.begin(), dd.end());
-        const std::size_t keep = std::max<std::size_t>(6, dd.size() * 9 / 10);
-        double sum = 0;
-        for (std::size_t k = 0; k < keep; ++k) sum += dd[k] * dd[k];
-        const double de = std::sqrt(sum / static_cast<double>(keep)) * sim.s;
+        const double de = trimmed(sim, data).rms;
         const double be = boundaryPairs(sim, Gb, Db);
         *outRms = std::sqrt(de * de + be * be);
       }
