@@ -486,25 +486,72 @@ std::optional<double> ContactField::thresholdForArea(double targetArea, double l
   if (hi >= impl_->farValue)
     CARPUS_THROW_INPUT("threshold for a contact area: the interval end ", hi, " mm must be below the distance map's cut-off ",
                        impl_->farValue, " mm");
-  // A ladder of thirds of the interval narrows the bracket first, so that the iso-lines beyond the
-  // answer (and their edge-midpoint queries) are never refined; the answer does not depend on
-  // earlier calls (only the cache of midpoint distances does).
-  double a = lo, b = hi, fa = areaBelow(lo) - targetArea, fb = 0;
-  if (fa >= 0) return lo;
-  bool reachable = false;
-  for (int k = 1; k <= 3 && !reachable; ++k) {
-    const double t = k == 3 ? hi : lo + (hi - lo) * k / 3.0;
-    const double ft = areaBelow(t) - targetArea;
-    if (ft >= 0) {
-      b = t;
-      fb = ft;
-      reachable = true;
-    } else {
+  const Impl& m = *impl_;
+  // areaBelow(t) counts only triangles with a vertex value <= t, so their total area bounds it.
+  double reachable = 0;
+  for (std::size_t e = 0; e < m.byMin.size() && m.byMin[e].first <= hi; ++e) reachable += m.byMinArea[e];
+  if (reachable < targetArea) return std::nullopt;
+  // The bracket is found near the root of the linear-interpolation area (vertex values only, no
+  // queries), which lies within a few hundredths of a millimetre of the refined root: only iso-lines
+  // near the answer are refined (their edge-midpoint queries), not the whole interval's. The answer
+  // is the root of the refined area all the same, and does not depend on earlier calls (only the
+  // cache of midpoint distances does).
+  auto linearArea = [&](double t) {
+    const Eigen::MatrixX3i& F = m.A.bone->triangles();
+    double area = 0;
+    for (std::size_t e = 0; e < m.byMin.size() && m.byMin[e].first <= t; ++e) {
+      const int f = m.byMin[e].second;
+      area += m.byMinArea[e] * belowFraction(m.value(F(f, 0)) - t, m.value(F(f, 1)) - t, m.value(F(f, 2)) - t);
+    }
+    return area;
+  };
+  double l = lo, h = hi;
+  for (int it = 0; it < 40 && h - l > 1e-3; ++it) {
+    const double mid = 0.5 * (l + h);
+    (linearArea(mid) < targetArea ? l : h) = mid;
+  }
+  const double guess = 0.5 * (l + h);
+  double a = lo, b = hi, fa = 0, fb = 0;
+  {
+    double t = guess, ft = areaBelow(t) - targetArea;
+    // First step: the linear area's slope turns the refined area's miss into a threshold change.
+    const double slope = (linearArea(std::min(hi, guess + 0.01)) - linearArea(std::max(lo, guess - 0.01))) /
+                         (std::min(hi, guess + 0.01) - std::max(lo, guess - 0.01));
+    double step = std::clamp(slope > 0 ? 2 * std::abs(ft) / slope : 0.01, 1e-4, 0.1);
+    if (ft < 0) {
       a = t;
       fa = ft;
+      while (true) {  // up until the refined area reaches the target
+        t = std::min(hi, t + step);
+        ft = areaBelow(t) - targetArea;
+        if (ft >= 0) {
+          b = t;
+          fb = ft;
+          break;
+        }
+        if (t >= hi) return std::nullopt;
+        a = t;
+        fa = ft;
+        step *= 2;
+      }
+    } else {
+      b = t;
+      fb = ft;
+      while (true) {  // down until it falls below
+        if (t <= lo) return lo;
+        t = std::max(lo, t - step);
+        ft = areaBelow(t) - targetArea;
+        if (ft < 0) {
+          a = t;
+          fa = ft;
+          break;
+        }
+        b = t;
+        fb = ft;
+        step *= 2;
+      }
     }
   }
-  if (!reachable) return std::nullopt;
   // The area is continuous and non-decreasing in the threshold: safeguarded secant (regula falsi
   // with the Illinois modification) on the bracket [a, b], to 1e-6 mm; a few area evaluations.
   int side = 0;
