@@ -239,9 +239,11 @@ std::optional<BoneFoot> Bone::closestPointSeeded(const Eigen::Vector3d& x, doubl
   if (std::isfinite(maxDistance)) {
     if (m.lowerBound(x) > maxDistance) return std::nullopt;
     if (m.bounds.exteriorDistance(x) > maxDistance) return std::nullopt;
-    if (!m.query->mayBeWithin(x, maxDistance)) return std::nullopt;
   }
-  const BoneFoot f = fromClosest(m.query->closestPointSeeded(x, seed.site));
+  // The seeded query runs the certified cut-off test itself, only when the refined seed lies beyond.
+  const auto c = m.query->closestPointSeeded(x, seed.site, maxDistance);
+  if (!c) return std::nullopt;
+  const BoneFoot f = fromClosest(*c);
   if (exact) *exact = f;
   if (f.distance > maxDistance) return std::nullopt;
   return f;

@@ -700,6 +700,12 @@ void checkFinite(const Eigen::Vector3d& x, Eigen::Index row) {
 }  // namespace
 
 namespace {
+// Per-thread candidate list of the single-point queries (no allocation per query once grown).
+std::vector<Candidate>& candidateBuffer() {
+  thread_local std::vector<Candidate> buffer;
+  return buffer;
+}
+
 void requireIndex(const detail::EmbreeScene& scene) {
   if (!scene.scene()) CARPUS_THROW_INPUT("surface query built without an index (buildIndex = false): only warm-started queries are available");
 }
@@ -708,7 +714,7 @@ void requireIndex(const detail::EmbreeScene& scene) {
 ClosestPoint SurfaceQuery::closestPoint(const Eigen::Vector3d& x) const {
   checkFinite(x, 0);
   requireIndex(impl_->scene);
-  std::vector<Candidate> cands;
+  std::vector<Candidate>& cands = candidateBuffer();
   return impl_->query(x, std::numeric_limits<double>::infinity(), cands);
 }
 
@@ -718,7 +724,20 @@ ClosestPoint SurfaceQuery::closestPointSeeded(const Eigen::Vector3d& x, const Su
   if (!seed.valid() || seed.quad >= impl_->surface.nQuads())
     CARPUS_THROW_INPUT("closest point: invalid seed (quad ", seed.quad, ", s ", seed.s, ", t ", seed.t, ")");
   const Refined warm = impl_->refine(x, seed);
-  std::vector<Candidate> cands;
+  std::vector<Candidate>& cands = candidateBuffer();
+  return impl_->query(x, std::sqrt(warm.distance2), cands, &warm);
+}
+
+std::optional<ClosestPoint> SurfaceQuery::closestPointSeeded(const Eigen::Vector3d& x, const SurfacePoint& seed,
+                                                             double maxDistance) const {
+  checkFinite(x, 0);
+  requireIndex(impl_->scene);
+  if (!seed.valid() || seed.quad >= impl_->surface.nQuads())
+    CARPUS_THROW_INPUT("closest point: invalid seed (quad ", seed.quad, ", s ", seed.s, ", t ", seed.t, ")");
+  const Refined warm = impl_->refine(x, seed);
+  // A refined seed within the cut-off proves the surface is: the culling test is needed only beyond.
+  if (!(warm.distance2 <= maxDistance * maxDistance) && !mayBeWithin(x, maxDistance)) return std::nullopt;
+  std::vector<Candidate>& cands = candidateBuffer();
   return impl_->query(x, std::sqrt(warm.distance2), cands, &warm);
 }
 

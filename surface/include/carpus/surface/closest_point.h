@@ -8,6 +8,7 @@
 
 #include <Eigen/Core>
 #include <memory>
+#include <optional>
 #include <vector>
 
 #include "carpus/surface/error.h"
@@ -71,6 +72,11 @@ class SurfaceQuery {
   /// region that could be closer is still refined (the same certificate as closestPoint). The answer
   /// is closestPoint's (to the Newton tolerance, ~1e-12 mm) or closer, for any seed.
   ClosestPoint closestPointSeeded(const Eigen::Vector3d& x, const SurfacePoint& seed) const;
+  /// closestPointSeeded with a cut-off: nullopt when the surface is certainly farther than
+  /// maxDistance (mayBeWithin's test, run only when the refined seed lies beyond maxDistance);
+  /// otherwise the same answer as closestPointSeeded, which may then lie beyond maxDistance.
+  std::optional<ClosestPoint> closestPointSeeded(const Eigen::Vector3d& x, const SurfacePoint& seed,
+                                                 double maxDistance) const;
   /// Local refinement from a seed (e.g. the previous foot point): no BVH query. Finds the closest
   /// point of the region around the seed; the global answer when the seed is near it.
   ClosestPoint closestPointFrom(const Eigen::Vector3d& x, const SurfacePoint& seed) const;
