@@ -310,19 +310,24 @@ struct ContactField::Impl {
     const auto it = midpoints.find(key);
     if (it != midpoints.end()) return it->second;
     ++queries;
+    // Seeds halfway between the endpoints' sites where both lie in one quad (within O(h^2) of the
+    // answer, so Newton needs fewer steps), else the first endpoint's; the answers are the same.
+    auto between = [](const SurfacePoint& u, const SurfacePoint& v) {
+      if (!u.valid()) return v;
+      if (!v.valid() || u.quad != v.quad) return u;
+      return SurfacePoint{u.quad, 0.5 * (u.s + v.s), 0.5 * (u.t + v.t)};
+    };
     Eigen::Vector3d p = 0.5 * (map->points.row(i) + map->points.row(j)).transpose();
     const Bone& a = *A.bone;
     if (a.isSmooth()) {
       BoneFoot seed;
-      seed.site = a.sampleSites()[static_cast<std::size_t>(i)];
+      seed.site = between(a.sampleSites()[static_cast<std::size_t>(i)], a.sampleSites()[static_cast<std::size_t>(j)]);
       p = A.pose.apply(a.closestPointFrom(toA.apply(p), seed).position);
     }
-    // Warm start on B from the foot of the edge's first endpoint (same global answer).
+    // Warm start on B from the endpoints' feet (the same global answer).
     BoneFoot seedB;
-    if (!map->closestSites.empty()) {
-      seedB.site = map->closestSites[static_cast<std::size_t>(i)];
-      if (!seedB.site.valid()) seedB.site = map->closestSites[static_cast<std::size_t>(j)];
-    }
+    if (!map->closestSites.empty())
+      seedB.site = between(map->closestSites[static_cast<std::size_t>(i)], map->closestSites[static_cast<std::size_t>(j)]);
     const auto f = B.bone->closestPointSeeded(toB.apply(p), farValue, seedB);
     const double d = f ? f->signedDistance : farValue;
     midpoints.emplace(key, d);
