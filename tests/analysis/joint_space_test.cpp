@@ -252,6 +252,16 @@ TEST(JointSpace, SphereOverAPlateGivesTheCapAreaAndConverges) {
       ASSERT_TRUE(t);
       EXPECT_NEAR(*t, gap + 30.0 / (2 * kPi * r), 3e-3);
       EXPECT_FALSE(field.thresholdForArea(1e4));
+      // The solver brackets next to the linear-interpolation root, from above or below: for several
+      // targets the refined area at the answer is the target, and the answer the closed form's.
+      for (double target : {2.0, 12.0, 45.0, 80.0}) {
+        const auto tt = field.thresholdForArea(target);
+        ASSERT_TRUE(tt) << "target " << target;
+        EXPECT_NEAR(field.areaBelow(*tt), target, 1e-4 * target) << "target " << target;
+        EXPECT_NEAR(*tt, gap + target / (2 * kPi * r), 3e-3) << "target " << target;
+      }
+      // An interval whose lower end already gives more than the target returns that end.
+      EXPECT_EQ(field.thresholdForArea(5.0, 1.5, 3.0), std::optional<double>(1.5));
       const auto tl = ca::thresholdForArea(map.points, S.triangles(), map.distance, 30.0, map.maxDistance);
       ASSERT_TRUE(tl);
       EXPECT_NEAR(*tl, gap + 30.0 / (2 * kPi * r), 0.02);
