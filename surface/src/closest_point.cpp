@@ -84,6 +84,9 @@ struct PointQueryState {
   double upper = std::numeric_limits<double>::infinity();
   double floatPad = 0;  // float rounding of vertices and query point, mm
   double reach = std::numeric_limits<double>::infinity();  // the radius last set (before rounding up)
+  // Cluster scene: the triangles of cluster c are clusterTriangles[clusterStart[c] .. clusterStart[c + 1]).
+  const unsigned* clusterStart = nullptr;
+  const unsigned* clusterTriangles = nullptr;
 };
 
 float inflateRadius(double r, double absolute = 0) {
@@ -152,9 +155,8 @@ inline double triangleDistance(const double* triVerts, unsigned f, const Eigen::
   return std::sqrt(pointTriangle2(x.data(), t, t + 3, t + 6, bary));
 }
 
-bool pointQueryCallback(RTCPointQueryFunctionArguments* args) {
-  auto* q = static_cast<PointQueryState*>(args->userPtr);
-  const unsigned f = args->primID;
+// One triangle of a point query; true if it shrank the query radius.
+inline bool visitTriangle(PointQueryState* q, unsigned f, RTCPointQueryFunctionArguments* args) {
   if (q->spheres && beyondSphere(q->spheres, f, q->x, q->reach)) return false;
   double bary[3];
   const double d = triangleDistance(q->triVerts, f, q->x, bary);
@@ -180,6 +182,21 @@ bool pointQueryCallback(RTCPointQueryFunctionArguments* args) {
   return false;
 }
 
+// Triangle scene: primitive = triangle.
+bool pointQueryCallback(RTCPointQueryFunctionArguments* args) {
+  return visitTriangle(static_cast<PointQueryState*>(args->userPtr), args->primID, args);
+}
+
+// Cluster scene: primitive = a cluster of triangles, tested in one loop.
+bool clusterQueryCallback(RTCPointQueryFunctionArguments* args) {
+  auto* q = static_cast<PointQueryState*>(args->userPtr);
+  const unsigned c = args->primID;
+  bool shrank = false;
+  for (unsigned k = q->clusterStart[c]; k < q->clusterStart[c + 1]; ++k)
+    shrank = visitTriangle(q, q->clusterTriangles[k], args) || shrank;
+  return shrank;
+}
+
 // mayBeWithin: stops at the first triangle f with d_f - padST[f] <= limit (a smooth point of its
 // region may lie within `limit` of x).
 struct WithinState {
@@ -190,18 +207,25 @@ struct WithinState {
   double limit = 0;
   double reach = 0;  // limit + the largest padST
   bool found = false;
+  const unsigned* clusterStart = nullptr;  // as in PointQueryState
+  const unsigned* clusterTriangles = nullptr;
 };
 
+// Cluster scene: stops at the first triangle of the cluster within the limit.
 bool withinCallback(RTCPointQueryFunctionArguments* args) {
   auto* q = static_cast<WithinState*>(args->userPtr);
   if (q->found) return false;
-  const unsigned f = args->primID;
-  if (beyondSphere(q->spheres, f, q->x, q->reach)) return false;
-  double bary[3];
-  if (triangleDistance(q->triVerts, f, q->x, bary) - q->padST[f] > q->limit) return false;
-  q->found = true;
-  args->query->radius = 0;  // done: no further traversal needed
-  return true;
+  const unsigned c = args->primID;
+  for (unsigned k = q->clusterStart[c]; k < q->clusterStart[c + 1]; ++k) {
+    const unsigned f = q->clusterTriangles[k];
+    if (beyondSphere(q->spheres, f, q->x, q->reach)) continue;
+    double bary[3];
+    if (triangleDistance(q->triVerts, f, q->x, bary) - q->padST[f] > q->limit) continue;
+    q->found = true;
+    args->query->radius = 0;  // done: no further traversal needed
+    return true;
+  }
+  return false;
 }
 
 struct Refined {
@@ -238,7 +262,12 @@ struct SurfaceQuery::Impl {
   double padSTmax = 0;
   double floatPad = 0;
   std::vector<char> boundaryEdgeOfQuad;  // 4 per quad: edge k (corner k -> k+1) is on the boundary
-  detail::EmbreeScene scene;
+  detail::EmbreeScene scene;     // the tessellation's triangles (ray casts, nearest triangle)
+  // Point-query BVH over clusters of 2 x 2 tessellation cells of one quad (up to 8 triangles): Embree
+  // calls back once per cluster, whose triangles are then tested in one loop (the same triangles
+  // are tested, with a quarter of the callbacks).
+  detail::EmbreeScene clusters;
+  std::vector<unsigned> clusterStart, clusterTriangles;
 
   Impl(const ManifoldSurface& S, const SurfaceQueryOptions& o) : surface(S), options(o) {}
 
@@ -479,10 +508,12 @@ struct SurfaceQuery::Impl {
     cands.clear();
     st.candidates = &cands;
     st.reach = upper + padSTmax;
-    scene.pointQuery(st.x.data(), inflateRadius(st.reach, floatPad), pointQueryCallback, &st);
+    st.clusterStart = clusterStart.data();
+    st.clusterTriangles = clusterTriangles.data();
+    clusters.pointQuery(st.x.data(), inflateRadius(st.reach, floatPad), clusterQueryCallback, &st);
     if (cands.empty()) {  // radius too small (should not happen): unbounded retry
       st.best = st.upper = st.reach = std::numeric_limits<double>::infinity();
-      scene.pointQuery(st.x.data(), std::numeric_limits<float>::infinity(), pointQueryCallback, &st);
+      clusters.pointQuery(st.x.data(), std::numeric_limits<float>::infinity(), clusterQueryCallback, &st);
     }
     // A triangle can hold the smooth foot only if d_f - padST[f] <= d* <= upper.
     const double limit = st.upper;
@@ -681,6 +712,41 @@ SurfaceQuery::SurfaceQuery(const ManifoldSurface& surface, const SurfaceQueryOpt
   std::vector<float> fv(I.vertices.begin(), I.vertices.end());
   std::vector<unsigned> ti(I.triangles.begin(), I.triangles.end());
   I.scene = detail::EmbreeScene::triangles(fv, ti);
+  {
+    // Clusters: cells [2a, 2a + 2) x [2b, 2b + 2) of each quad's N x N grid (triangle 2 (q N^2 + i N + j) + k,
+    // the layout above), boxed by their float vertices (the triangle scene's own rounding).
+    constexpr int kCell = 2;
+    const int nb = (N + kCell - 1) / kCell;
+    std::vector<float> bounds;
+    bounds.reserve(6 * static_cast<std::size_t>(surface.nQuads()) * nb * nb);
+    I.clusterStart.clear();
+    I.clusterTriangles.clear();
+    I.clusterTriangles.reserve(static_cast<std::size_t>(nT));
+    for (int q = 0; q < surface.nQuads(); ++q)
+      for (int a = 0; a < nb; ++a)
+        for (int b = 0; b < nb; ++b) {
+          I.clusterStart.push_back(static_cast<unsigned>(I.clusterTriangles.size()));
+          float blo[3] = {std::numeric_limits<float>::infinity(), std::numeric_limits<float>::infinity(),
+                          std::numeric_limits<float>::infinity()};
+          float bhi[3] = {-blo[0], -blo[1], -blo[2]};
+          for (int i = kCell * a; i < std::min(N, kCell * (a + 1)); ++i)
+            for (int j = kCell * b; j < std::min(N, kCell * (b + 1)); ++j)
+              for (int k = 0; k < 2; ++k) {
+                const unsigned f = static_cast<unsigned>(2 * ((static_cast<std::size_t>(q) * N + i) * N + j) + k);
+                I.clusterTriangles.push_back(f);
+                for (int c = 0; c < 3; ++c)
+                  for (int d = 0; d < 3; ++d) {
+                    const float v = fv[3 * static_cast<std::size_t>(ti[3 * static_cast<std::size_t>(f) + c]) + d];
+                    blo[d] = std::min(blo[d], v);
+                    bhi[d] = std::max(bhi[d], v);
+                  }
+              }
+          bounds.insert(bounds.end(), {blo[0], blo[1], blo[2], bhi[0], bhi[1], bhi[2]});
+        }
+    I.clusterStart.push_back(static_cast<unsigned>(I.clusterTriangles.size()));
+    CARPUS_ASSERT(I.clusterTriangles.size() == static_cast<std::size_t>(nT), "cluster layout changed");
+    I.clusters = detail::EmbreeScene::boxes(std::move(bounds));
+  }
 }
 
 SurfaceQuery::~SurfaceQuery() = default;
@@ -849,7 +915,9 @@ bool SurfaceQuery::mayBeWithin(const Eigen::Vector3d& x, double distance) const 
   st.padST = I.padST.data();
   st.limit = distance;
   st.reach = distance + I.padSTmax;
-  I.scene.pointQuery(st.x.data(), inflateRadius(st.reach, I.floatPad), withinCallback, &st);
+  st.clusterStart = I.clusterStart.data();
+  st.clusterTriangles = I.clusterTriangles.data();
+  I.clusters.pointQuery(st.x.data(), inflateRadius(st.reach, I.floatPad), withinCallback, &st);
   return st.found;
 }
 

@@ -65,4 +65,38 @@ EmbreeScene EmbreeScene::triangles(const std::vector<float>& vertices, const std
   return s;
 }
 
+namespace {
+void boxBounds(const RTCBoundsFunctionArguments* args) {
+  const float* b = static_cast<const float*>(args->geometryUserPtr) + 6 * static_cast<std::size_t>(args->primID);
+  RTCBounds* o = args->bounds_o;
+  o->lower_x = b[0];
+  o->lower_y = b[1];
+  o->lower_z = b[2];
+  o->upper_x = b[3];
+  o->upper_y = b[4];
+  o->upper_z = b[5];
+}
+}  // namespace
+
+EmbreeScene EmbreeScene::boxes(std::vector<float> bounds) {
+  if (bounds.empty() || bounds.size() % 6 != 0) CARPUS_THROW_INPUT("Embree scene: no boxes");
+  RTCDevice dev = embreeDevice();
+  EmbreeScene s;
+  s.boxes_ = std::make_shared<std::vector<float>>(std::move(bounds));
+  s.scene_ = rtcNewScene(dev);
+  checkEmbree("rtcNewScene");
+  rtcSetSceneBuildQuality(s.scene_, RTC_BUILD_QUALITY_HIGH);
+  RTCGeometry g = rtcNewGeometry(dev, RTC_GEOMETRY_TYPE_USER);
+  checkEmbree("rtcNewGeometry");
+  rtcSetGeometryUserPrimitiveCount(g, static_cast<unsigned>(s.boxes_->size() / 6));
+  rtcSetGeometryUserData(g, s.boxes_->data());
+  rtcSetGeometryBoundsFunction(g, boxBounds, nullptr);
+  rtcCommitGeometry(g);
+  rtcAttachGeometry(s.scene_, g);
+  rtcReleaseGeometry(g);
+  rtcCommitScene(s.scene_);
+  checkEmbree("rtcCommitScene");
+  return s;
+}
+
 }  // namespace carpus::detail

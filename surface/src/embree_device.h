@@ -5,6 +5,7 @@
 
 #include <embree3/rtcore.h>
 
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -19,11 +20,12 @@ class EmbreeScene {
  public:
   EmbreeScene() = default;
   ~EmbreeScene() { reset(); }
-  EmbreeScene(EmbreeScene&& o) noexcept : scene_(o.scene_) { o.scene_ = nullptr; }
+  EmbreeScene(EmbreeScene&& o) noexcept : scene_(o.scene_), boxes_(std::move(o.boxes_)) { o.scene_ = nullptr; }
   EmbreeScene& operator=(EmbreeScene&& o) noexcept {
     if (this != &o) {
       reset();
       scene_ = o.scene_;
+      boxes_ = std::move(o.boxes_);
       o.scene_ = nullptr;
     }
     return *this;
@@ -33,6 +35,9 @@ class EmbreeScene {
 
   /// A committed scene of one triangle geometry (vertices xyz interleaved, triangles 3 indices each).
   static EmbreeScene triangles(const std::vector<float>& vertices, const std::vector<unsigned>& indices);
+  /// A committed scene of axis-aligned boxes (6 floats each: lower xyz, upper xyz) as one user
+  /// geometry, for point queries only (no ray casts): primitive i is box i.
+  static EmbreeScene boxes(std::vector<float> bounds);
   RTCScene scene() const { return scene_; }
   /// Point query at x (already in the scene's centred frame, rounded to float here) with the given
   /// float radius; `callback` gets `state` as its user pointer.
@@ -50,10 +55,12 @@ class EmbreeScene {
   void reset() {
     if (scene_) rtcReleaseScene(scene_);
     scene_ = nullptr;
+    boxes_.reset();
   }
 
  private:
   RTCScene scene_ = nullptr;
+  std::shared_ptr<std::vector<float>> boxes_;  // the user geometry's boxes (boxes())
 };
 
 }  // namespace carpus::detail
