@@ -4,6 +4,8 @@
 // 0.02 mm noise), posed by the phantom's true motion; mesh bones: the phantom's truth meshes
 // (0.5 mm marching tetrahedra) in the same poses. Setup (scans, fits, indexes) is not timed.
 // Counters: samples queried, samples within the 5 mm cut-off, per-(pair, position) time.
+// Arguments: threads, and whether the distance maps are kept in the result (1: as `carpus analyze`
+// and `carpus demo` do, for the map files and pictures; 0: each map is dropped after its pair).
 #include <benchmark/benchmark.h>
 #include <tbb/parallel_for.h>
 
@@ -83,7 +85,7 @@ void run(benchmark::State& state, bool smooth) {
   const ca::Scene& s = scene(smooth);
   ca::AnalysisOptions o;
   o.threads = static_cast<int>(state.range(0));
-  o.keepMaps = false;
+  o.keepMaps = state.range(1) != 0;
   ca::SceneAnalysis a;
   for (auto _ : state) {
     a = ca::analyzeScene(s, o);
@@ -109,6 +111,12 @@ void BM_WristJointSpaceMesh(benchmark::State& state) { run(state, false); }
 
 }  // namespace
 
-BENCHMARK(BM_WristJointSpaceSmooth)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
-BENCHMARK(BM_WristJointSpaceMesh)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
+BENCHMARK(BM_WristJointSpaceSmooth)
+    ->Args({1, 0})
+    ->Args({2, 0})
+    ->Args({2, 1})
+    ->Unit(benchmark::kMillisecond)
+    ->Iterations(1)
+    ->UseRealTime();
+BENCHMARK(BM_WristJointSpaceMesh)->Args({1, 0})->Args({2, 0})->Args({2, 1})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
 BENCHMARK_MAIN();
