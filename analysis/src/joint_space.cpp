@@ -311,7 +311,9 @@ struct ContactField::Impl {
     if (it != midpoints.end()) return it->second;
     ++queries;
     // Seeds halfway between the endpoints' sites where both lie in one quad (within O(h^2) of the
-    // answer, so Newton needs fewer steps), else the first endpoint's; the answers are the same.
+    // answer, so Newton needs fewer steps), else the first endpoint's. The answer on B is the global
+    // one for any seed, or a closer foot where the cold search's clustering misses it, so a rare
+    // midpoint can differ from the old seed's (docs/benchmarks.md, eighth session).
     auto between = [](const SurfacePoint& u, const SurfacePoint& v) {
       if (!u.valid()) return v;
       if (!v.valid() || u.quad != v.quad) return u;
@@ -324,7 +326,7 @@ struct ContactField::Impl {
       seed.site = between(a.sampleSites()[static_cast<std::size_t>(i)], a.sampleSites()[static_cast<std::size_t>(j)]);
       p = A.pose.apply(a.closestPointFrom(toA.apply(p), seed).position);
     }
-    // Warm start on B from the endpoints' feet (the same global answer).
+    // Warm start on B from the endpoints' feet.
     BoneFoot seedB;
     if (!map->closestSites.empty())
       seedB.site = between(map->closestSites[static_cast<std::size_t>(i)], map->closestSites[static_cast<std::size_t>(j)]);

@@ -785,13 +785,8 @@ ClosestPoint SurfaceQuery::closestPoint(const Eigen::Vector3d& x) const {
 }
 
 ClosestPoint SurfaceQuery::closestPointSeeded(const Eigen::Vector3d& x, const SurfacePoint& seed) const {
-  checkFinite(x, 0);
-  requireIndex(impl_->scene);
-  if (!seed.valid() || seed.quad >= impl_->surface.nQuads())
-    CARPUS_THROW_INPUT("closest point: invalid seed (quad ", seed.quad, ", s ", seed.s, ", t ", seed.t, ")");
-  const Refined warm = impl_->refine(x, seed);
-  std::vector<Candidate>& cands = candidateBuffer();
-  return impl_->query(x, std::sqrt(warm.distance2), cands, &warm);
+  // No cut-off: the cut-off test never runs and there is always an answer.
+  return *closestPointSeeded(x, seed, std::numeric_limits<double>::infinity());
 }
 
 std::optional<ClosestPoint> SurfaceQuery::closestPointSeeded(const Eigen::Vector3d& x, const SurfacePoint& seed,

@@ -35,13 +35,30 @@ void checkEmbree(const char* what) {
   }
 }
 
+namespace {
+// A new scene with high build quality.
+RTCScene newScene() {
+  RTCScene scene = rtcNewScene(embreeDevice());
+  checkEmbree("rtcNewScene");
+  rtcSetSceneBuildQuality(scene, RTC_BUILD_QUALITY_HIGH);
+  return scene;
+}
+
+// Commits geometry g, attaches it to the scene (which then owns it) and commits the scene.
+void commitWith(RTCScene scene, RTCGeometry g) {
+  rtcCommitGeometry(g);
+  rtcAttachGeometry(scene, g);
+  rtcReleaseGeometry(g);
+  rtcCommitScene(scene);
+  checkEmbree("rtcCommitScene");
+}
+}  // namespace
+
 EmbreeScene EmbreeScene::triangles(const std::vector<float>& vertices, const std::vector<unsigned>& indices) {
   if (vertices.empty() || indices.empty()) CARPUS_THROW_INPUT("Embree scene: no triangles");
   RTCDevice dev = embreeDevice();
   EmbreeScene s;
-  s.scene_ = rtcNewScene(dev);
-  checkEmbree("rtcNewScene");
-  rtcSetSceneBuildQuality(s.scene_, RTC_BUILD_QUALITY_HIGH);
+  s.scene_ = newScene();
   rtcSetSceneFlags(s.scene_, RTC_SCENE_FLAG_ROBUST);
   RTCGeometry g = rtcNewGeometry(dev, RTC_GEOMETRY_TYPE_TRIANGLE);
   checkEmbree("rtcNewGeometry");
@@ -57,11 +74,7 @@ EmbreeScene EmbreeScene::triangles(const std::vector<float>& vertices, const std
   }
   std::memcpy(vb, vertices.data(), vertices.size() * sizeof(float));
   std::memcpy(ib, indices.data(), indices.size() * sizeof(unsigned));
-  rtcCommitGeometry(g);
-  rtcAttachGeometry(s.scene_, g);
-  rtcReleaseGeometry(g);
-  rtcCommitScene(s.scene_);
-  checkEmbree("rtcCommitScene");
+  commitWith(s.scene_, g);
   return s;
 }
 
@@ -83,19 +96,13 @@ EmbreeScene EmbreeScene::boxes(std::vector<float> bounds) {
   RTCDevice dev = embreeDevice();
   EmbreeScene s;
   s.boxes_ = std::make_shared<std::vector<float>>(std::move(bounds));
-  s.scene_ = rtcNewScene(dev);
-  checkEmbree("rtcNewScene");
-  rtcSetSceneBuildQuality(s.scene_, RTC_BUILD_QUALITY_HIGH);
+  s.scene_ = newScene();
   RTCGeometry g = rtcNewGeometry(dev, RTC_GEOMETRY_TYPE_USER);
   checkEmbree("rtcNewGeometry");
   rtcSetGeometryUserPrimitiveCount(g, static_cast<unsigned>(s.boxes_->size() / 6));
   rtcSetGeometryUserData(g, s.boxes_->data());
   rtcSetGeometryBoundsFunction(g, boxBounds, nullptr);
-  rtcCommitGeometry(g);
-  rtcAttachGeometry(s.scene_, g);
-  rtcReleaseGeometry(g);
-  rtcCommitScene(s.scene_);
-  checkEmbree("rtcCommitScene");
+  commitWith(s.scene_, g);
   return s;
 }
 
