@@ -103,6 +103,10 @@ void run(benchmark::State& state, bool smooth) {
   state.counters["contact_cpu_s"] = a.contactCpuSeconds;
   state.counters["target_cpu_s"] = a.targetCpuSeconds;
   state.counters["pair_cpu_s"] = a.closestPairCpuSeconds;
+  double keptBytes = 0;
+  for (const auto& r : a.results)
+    if (r.map) keptBytes += static_cast<double>(r.map->bytes());
+  state.counters["kept_map_MB"] = keptBytes / 1e6;
   state.counters["ms_per_pair_position"] = 1e3 * a.seconds / static_cast<double>(a.results.size());
 }
 

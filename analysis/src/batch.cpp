@@ -6,6 +6,7 @@
 #include <array>
 #include <atomic>
 #include <chrono>
+#include <cmath>
 #include <mutex>
 
 #include "carpus/surface/error.h"
@@ -55,6 +56,60 @@ std::vector<std::pair<int, int>> findPairs(const Scene& scene, double distance, 
   return out;
 }
 
+KeptMap KeptMap::of(const DistanceMap& map) {
+  KeptMap k;
+  k.distance = map.distance;
+  k.normalDistance = map.normalDistance;
+  k.penetrating = map.penetrating;
+  k.maxDistance = map.maxDistance;
+  const Eigen::Index n = map.distance.size();
+  k.nearSamples.reserve(static_cast<std::size_t>(map.distance.array().isFinite().count()));
+  for (Eigen::Index i = 0; i < n; ++i)
+    if (std::isfinite(map.distance[i])) k.nearSamples.push_back(static_cast<int>(i));
+  k.nearClosest.resize(static_cast<Eigen::Index>(k.nearSamples.size()), 3);
+  for (std::size_t r = 0; r < k.nearSamples.size(); ++r)
+    k.nearClosest.row(static_cast<Eigen::Index>(r)) = map.closest.row(k.nearSamples[r]);
+  return k;
+}
+
+DistanceMap expandMap(const Eigen::MatrixX3d& samples, const Eigen::MatrixX3d& sampleNormals, const RigidTransform& pose,
+                      const KeptMap& kept) {
+  const Eigen::Index n = kept.distance.size();
+  if (samples.rows() != n || sampleNormals.rows() != n)
+    CARPUS_THROW_INPUT("kept distance map of ", n, " samples: got ", samples.rows(), " samples and ",
+                       sampleNormals.rows(), " normals");
+  if (kept.nearClosest.rows() != static_cast<Eigen::Index>(kept.nearSamples.size()))
+    CARPUS_THROW_INPUT("kept distance map: ", kept.nearSamples.size(), " near samples but ", kept.nearClosest.rows(),
+                       " closest points");
+  // The same expressions as distanceMap, so the same bits.
+  DistanceMap m;
+  m.maxDistance = kept.maxDistance;
+  m.penetrating = kept.penetrating;
+  m.points = pose.applyToRows(samples);
+  m.normals = sampleNormals * pose.rotation.transpose();
+  m.distance = kept.distance;
+  m.normalDistance = kept.normalDistance;
+  m.nearest = Eigen::VectorXi::Constant(n, -1);
+  m.closest = m.points;
+  for (std::size_t r = 0; r < kept.nearSamples.size(); ++r) {
+    const int i = kept.nearSamples[r];
+    if (i < 0 || i >= n) CARPUS_THROW_INPUT("kept distance map: near sample ", i, " out of range [0, ", n, ")");
+    m.nearest[i] = 0;
+    m.closest.row(i) = kept.nearClosest.row(static_cast<Eigen::Index>(r));
+  }
+  return m;
+}
+
+DistanceMap expandMap(const Scene& scene, const PairResult& r) {
+  if (!r.map) CARPUS_THROW_INPUT("distance map: the analysis kept no distance maps (AnalysisOptions::keepMaps)");
+  if (r.a < 0 || r.a >= static_cast<int>(scene.bones.size()) || r.position < 0 ||
+      r.position >= static_cast<int>(scene.poses.size()))
+    CARPUS_THROW_INPUT("distance map: result (position ", r.position, ", bone ", r.a, ") is not of this scene");
+  const Bone& a = scene.bones[static_cast<std::size_t>(r.a)];
+  return expandMap(a.samples(), a.sampleNormals(), scene.poses[static_cast<std::size_t>(r.position)][static_cast<std::size_t>(r.a)],
+                   *r.map);
+}
+
 SceneAnalysis analyzeScene(const Scene& scene, const AnalysisOptions& options) {
   scene.validate();
   SceneAnalysis out;
@@ -88,18 +143,18 @@ SceneAnalysis analyzeScene(const Scene& scene, const AnalysisOptions& options) {
       stage[stageIndex] += std::chrono::duration<double>(now - ts).count();
       ts = now;
     };
-    auto map = std::make_shared<DistanceMap>(distanceMap(A, {B}, o));
+    const DistanceMap map = distanceMap(A, {B}, o);
     lap(0);
     PairResult& r = out.results[task];
     r.position = p;
     r.a = a;
     r.b = b;
-    r.minimum = closestPair(A, B, *map);
+    r.minimum = closestPair(A, B, map);
     lap(1);
-    r.penetrating = map->penetrating;
-    near[task] = (map->nearest.array() >= 0).count();
+    r.penetrating = map.penetrating;
+    near[task] = (map.nearest.array() >= 0).count();
     const RigidTransform toA = A.pose.inverse();
-    const ContactField field(A, B, *map);
+    const ContactField field(A, B, map);
     for (double t : scene.thresholds) {
       r.contacts.push_back(field.region(t));
       r.centroidsInA.push_back(r.contacts.back().area > 0 ? toA.apply(r.contacts.back().centroid) : Eigen::Vector3d::Zero());
@@ -107,7 +162,7 @@ SceneAnalysis analyzeScene(const Scene& scene, const AnalysisOptions& options) {
     lap(2);
     if (scene.targetArea) r.targetThreshold = field.thresholdForArea(*scene.targetArea);
     lap(3);
-    if (options.keepMaps) r.map = std::move(map);
+    if (options.keepMaps) r.map = std::make_shared<const KeptMap>(KeptMap::of(map));
     const int d = ++done;
     if (options.progress) {
       std::lock_guard<std::mutex> lock(progressMutex);

@@ -130,7 +130,7 @@ std::string resultsCsv(const Scene& scene, const SceneAnalysis& a) {
 PolygonMesh resultMesh(const Scene& scene, const SceneAnalysis& a, const PairResult& r) {
   if (!r.map) CARPUS_THROW_INPUT("result mesh: the analysis kept no distance maps (AnalysisOptions::keepMaps)");
   (void)a;
-  const DistanceMap& m = *r.map;
+  const DistanceMap m = expandMap(scene, r);
   PolygonMesh mesh;
   mesh.vertices = m.points;
   mesh.normals = m.normals;
@@ -182,7 +182,7 @@ std::vector<std::string> writeReport(const std::string& dir, const Scene& scene,
         // Look at bone a from bone b's side: along the closest pair, or from a's centre outwards.
         Eigen::Vector3d view = r.minimum.onA - r.minimum.onB;
         if (!std::isfinite(r.minimum.distance) || view.norm() < 1e-9) {
-          const Eigen::Vector3d ca = r.map->points.colwise().mean().transpose();
+          const Eigen::Vector3d ca = o.mesh.vertices.colwise().mean().transpose();
           const Eigen::Vector3d cb = scene.poses[r.position][r.b].apply(scene.bones[r.b].samples().colwise().mean().transpose());
           view = ca - cb;
         }

@@ -127,6 +127,9 @@ struct PyContactField {
 struct PySceneAnalysis {
   SceneAnalysis analysis;
   std::vector<std::string> bones, positions;
+  /// Per bone its samples and normals (own frame), and the poses: what expands a kept map.
+  std::vector<Eigen::MatrixX3d> samples, sampleNormals;
+  std::vector<std::vector<RigidTransform>> poses;
 };
 
 const SceneAnalysis& checkedAnalysis(const Scene& scene, const PySceneAnalysis& A) {
@@ -147,7 +150,11 @@ py::dict pairResultDict(const PySceneAnalysis& A, const PairResult& r) {
     contacts.append(c);
   }
   const auto& bones = A.bones;
-  py::object map = r.map ? py::cast(std::const_pointer_cast<DistanceMap>(r.map)) : py::object(py::none());
+  py::object map = py::none();
+  if (r.map) {
+    const auto a = static_cast<std::size_t>(r.a);
+    map = py::cast(expandMap(A.samples[a], A.sampleNormals[a], A.poses[static_cast<std::size_t>(r.position)][a], *r.map));
+  }
   return py::dict("position"_a = A.positions[static_cast<std::size_t>(r.position)], "position_index"_a = r.position,
                   "pair"_a = py::make_tuple(bones[static_cast<std::size_t>(r.a)], bones[static_cast<std::size_t>(r.b)]),
                   "a"_a = r.a, "b"_a = r.b, "min_distance_mm"_a = distanceOrNone(r.minimum.distance),
@@ -550,8 +557,15 @@ void bindAnalysis(py::module_& m) {
         o.threads = threads;
         o.keepMaps = keepMaps;
         PySceneAnalysis A;
-        for (const auto& b : s.bones) A.bones.push_back(b.name());
+        for (const auto& b : s.bones) {
+          A.bones.push_back(b.name());
+          if (keepMaps) {
+            A.samples.push_back(b.samples());
+            A.sampleNormals.push_back(b.sampleNormals());
+          }
+        }
         A.positions = s.positions;
+        A.poses = s.poses;
         py::gil_scoped_release release;
         A.analysis = analyzeScene(s, o);
         return A;

@@ -95,7 +95,7 @@ TEST(JointSpaceWarm, WarmStartsGiveTheColdAnswersOnAWristSample) {
   long long finite = 0, closer = 0;
   for (std::size_t k = 0; k < c.results.size(); ++k) {
     const ca::PairResult &rc = c.results[k], &rw = w1.results[k], &r2 = w2.results[k];
-    const ca::DistanceMap &mc = *rc.map, &mw = *rw.map, &m2 = *r2.map;
+    const ca::DistanceMap mc = ca::expandMap(s, rc), mw = ca::expandMap(s, rw), m2 = ca::expandMap(s, r2);
     ASSERT_EQ(mc.distance.size(), mw.distance.size());
     for (Eigen::Index i = 0; i < mc.distance.size(); ++i) {
       ASSERT_EQ(std::isfinite(mc.distance[i]), std::isfinite(mw.distance[i]))

@@ -155,6 +155,46 @@ TEST(Scene, BatchGivesClosedFormDistancesPerPositionAndAutoPairs) {
   EXPECT_NEAR(m.scalars[0].values.minCoeff(), 0.8, 1e-9);
 }
 
+TEST(Scene, KeptMapsExpandToTheDirectMapsBitForBit) {
+  SceneDir d;
+  const ca::Scene s = ca::readScene(d.write(scene(R"([["lun", "cap"]])")));
+  const ca::SceneAnalysis a = ca::analyzeScene(s, {});
+  for (int p = 0; p < 3; ++p) {
+    const ca::PairResult& r = a.at(p, 0);
+    ASSERT_TRUE(r.map);
+    ca::DistanceMapOptions o;
+    o.maxDistance = s.maxDistance;
+    o.threads = 1;
+    const ca::DistanceMap direct = ca::distanceMap({&s.bones[0], s.poses[p][0]}, {{&s.bones[1], s.poses[p][1]}}, o);
+    const ca::DistanceMap m = ca::expandMap(s, r);
+    EXPECT_EQ(m.points, direct.points) << p;
+    EXPECT_EQ(m.normals, direct.normals) << p;
+    EXPECT_EQ(m.distance, direct.distance) << p;  // +inf == +inf beyond the cut-off
+    EXPECT_EQ(m.nearest, direct.nearest) << p;
+    EXPECT_EQ(m.closest, direct.closest) << p;
+    EXPECT_EQ(m.penetrating, direct.penetrating);
+    EXPECT_EQ(m.maxDistance, direct.maxDistance);
+    // Only the near samples keep a closest point: far less than the full map's 6 columns + sites.
+    const long long nearCount = (direct.nearest.array() >= 0).count();
+    EXPECT_GT(nearCount, 0);
+    EXPECT_EQ(static_cast<long long>(r.map->nearSamples.size()), nearCount);
+    EXPECT_LT(r.map->bytes(), static_cast<std::size_t>(direct.points.size() * 8 * 3));
+  }
+  // A kept map meets the wrong bone or a broken map: clear errors, no out-of-range access.
+  const ca::PairResult& r = a.at(0, 0);
+  EXPECT_THAT([&] { ca::expandMap(s.bones[2].samples(), s.bones[2].sampleNormals(), RigidTransform(), *r.map); },
+              ::testing::ThrowsMessage<carpus::InvalidInput>(HasSubstr("samples")));
+  ca::KeptMap broken = *r.map;
+  broken.nearSamples.back() = static_cast<int>(broken.distance.size());
+  EXPECT_THAT([&] { ca::expandMap(s.bones[0].samples(), s.bones[0].sampleNormals(), RigidTransform(), broken); },
+              ::testing::ThrowsMessage<carpus::InvalidInput>(HasSubstr("out of range")));
+  ca::AnalysisOptions dropped;
+  dropped.keepMaps = false;
+  const ca::SceneAnalysis b = ca::analyzeScene(s, dropped);
+  EXPECT_FALSE(b.at(0, 0).map);
+  EXPECT_THAT([&] { ca::expandMap(s, b.at(0, 0)); }, ::testing::ThrowsMessage<carpus::InvalidInput>(HasSubstr("keepMaps")));
+}
+
 TEST(Scene, BadFilesGiveClearErrors) {
   SceneDir d;
   auto error = [&](const std::string& text) {

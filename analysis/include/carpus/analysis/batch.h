@@ -23,6 +23,32 @@ struct AnalysisOptions {
   std::function<void(int, int)> progress;
 };
 
+/// What the batch keeps of a pair's distance map (AnalysisOptions::keepMaps): everything a
+/// DistanceMap of a against b holds except what a's samples give back (their posed points and
+/// normals) and the warm-start sites; closest points only for the samples within the cut-off. About
+/// an eighth of a DistanceMap's memory at the usual near fraction; expandMap rebuilds the full map.
+struct KeptMap {
+  Eigen::VectorXd distance;        ///< DistanceMap::distance (signed, mm; +inf beyond the cut-off)
+  Eigen::VectorXd normalDistance;  ///< DistanceMap::normalDistance (empty unless the scene asks for it)
+  std::vector<int> nearSamples;    ///< samples with a finite distance, ascending
+  Eigen::MatrixX3d nearClosest;    ///< row k: the closest point on b of sample nearSamples[k], world frame
+  int penetrating = 0;
+  double maxDistance = 0;
+  /// The compact form of `map` (a map against one other bone, as the batch computes).
+  static KeptMap of(const DistanceMap& map);
+  /// Bytes of its arrays (the memory a kept result holds for its map).
+  std::size_t bytes() const {
+    return sizeof(double) * static_cast<std::size_t>(distance.size() + normalDistance.size() + nearClosest.size()) +
+           sizeof(int) * nearSamples.size();
+  }
+};
+
+/// The DistanceMap `kept` came from, bit for bit except closestSites (empty): points and normals are
+/// the samples and normals of bone a (in its own frame) moved by its pose in the position. Throws
+/// InvalidInput when their row count is not the map's.
+DistanceMap expandMap(const Eigen::MatrixX3d& samples, const Eigen::MatrixX3d& sampleNormals, const RigidTransform& pose,
+                      const KeptMap& kept);
+
 struct PairResult {
   int position = 0;
   int a = 0, b = 0;                    ///< bone indices; measured on a
@@ -31,7 +57,7 @@ struct PairResult {
   std::vector<Eigen::Vector3d> centroidsInA;  ///< contact centroids in a's reference frame (its path across positions)
   std::optional<double> targetThreshold;      ///< threshold giving the scene's target area
   int penetrating = 0;                 ///< samples of a inside b
-  std::shared_ptr<const DistanceMap> map;     ///< with keepMaps
+  std::shared_ptr<const KeptMap> map;  ///< with keepMaps; expandMap(scene, result) gives the DistanceMap
 };
 
 struct SceneAnalysis {
@@ -51,6 +77,10 @@ struct SceneAnalysis {
 /// Pairs (a < b in scene order) whose bones come closer than `distance` mm in some position
 /// (exact distances from every sample of a). Deterministic.
 std::vector<std::pair<int, int>> findPairs(const Scene& scene, double distance, int threads = 0);
+
+/// The full distance map of a result analysed with keepMaps (expandMap with bone a's samples and
+/// pose). Throws InvalidInput when the result kept no map or does not fit the scene.
+DistanceMap expandMap(const Scene& scene, const PairResult& result);
 
 /// Runs the analysis (scene.validate() first). Throws InvalidInput for an invalid scene.
 SceneAnalysis analyzeScene(const Scene& scene, const AnalysisOptions& options = {});
