@@ -605,10 +605,13 @@ Similarity align(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const FitO
     std::size_t keep = 0;
     double rms = 0;
   };
-  auto trimmed = [&](const Similarity& sim, const Eigen::MatrixX3d& data) {
+  // `seeds` (the feet of the previous ICP step, one per data row): local refinement from them instead
+  // of the global search; ICP moves the data a little per step, so they are the global feet but where
+  // a step carries a point across a thin part (ICP tolerates that; the trimming drops the worst 10%).
+  auto trimmed = [&](const Similarity& sim, const Eigen::MatrixX3d& data, const std::vector<SurfacePoint>* seeds = nullptr) {
     Trimmed t;
     const Eigen::MatrixX3d Y = ((data.rowwise() - sim.t.transpose()) * sim.R) / sim.s;
-    t.cp = Q.closestPoints(Y, o.threads);
+    t.cp = seeds ? Q.closestPointsFrom(Y, *seeds, o.threads) : Q.closestPoints(Y, o.threads);
     t.byDist.resize(t.cp.size());
     for (std::size_t i = 0; i < t.cp.size(); ++i) t.byDist[i] = {t.cp[i].distance, static_cast<int>(i)};
     std::sort(t.byDist.begin(), t.byDist.end());
@@ -621,8 +624,11 @@ Similarity align(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const FitO
 
   auto icp = [&](Similarity sim, const Eigen::MatrixX3d& data, int iterations, double* outRms) {
     double err = 0;
+    std::vector<SurfacePoint> feet;
     for (int it = 0; it < iterations; ++it) {
-      const Trimmed t = trimmed(sim, data);
+      const Trimmed t = trimmed(sim, data, feet.empty() ? nullptr : &feet);
+      feet.resize(t.cp.size());
+      for (std::size_t i = 0; i < t.cp.size(); ++i) feet[i] = t.cp[i].foot;
       const std::size_t keep = t.keep;
       Eigen::MatrixX3d Qp(keep, 3), Dp(keep, 3);
       for (std::size_t k = 0; k < keep; ++k) {
