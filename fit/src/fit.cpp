@@ -14,6 +14,7 @@ extern "C" void openblas_set_num_threads(int) __attribute__((weak));
 #include <cmath>
 #include <numeric>
 #include <sstream>
+#include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 
 #include "carpus/surface/closest_point.h"
@@ -239,21 +240,38 @@ bool solveLevel(const std::vector<SparseWeights>& rows, const std::vector<Surfac
     std::sort(c.begin(), c.end());
     c.erase(std::unique(c.begin(), c.end()), c.end());
   });
+  // Column j's block rows: the union of quadCols[q] over the quads q with j among their columns, the
+  // regulariser's entries and the diagonal (always: damping). A stamp per row index keeps each row
+  // once, so only the distinct rows are sorted (a concatenation holds each about as often as the
+  // quads around it).
+  std::vector<std::vector<int>> colQuads(static_cast<std::size_t>(nFree));
+  for (int q = 0; q < nQuads; ++q)
+    for (int j : quadCols[q]) colQuads[j].push_back(q);
   std::vector<std::vector<int>> colRows(static_cast<std::size_t>(nFree));
-  for (const auto& c : quadCols)
-    for (int j : c) colRows[j].insert(colRows[j].end(), c.begin(), c.end());
   for (int k = 0; k < reg.outerSize(); ++k)
     for (Sparse::InnerIterator it(reg, k); it; ++it)
       if (freeIndex[it.row()] >= 0 && freeIndex[it.col()] >= 0)
         colRows[freeIndex[it.col()]].push_back(freeIndex[it.row()]);
+  tbb::parallel_for(tbb::blocked_range<int>(0, nFree, 256), [&](const tbb::blocked_range<int>& range) {
+    std::vector<int> stamp(static_cast<std::size_t>(nFree), -1), u;
+    for (int j = range.begin(); j < range.end(); ++j) {
+      u.clear();
+      auto add = [&](int i) {
+        if (stamp[i] == j) return;
+        stamp[i] = j;
+        u.push_back(i);
+      };
+      add(j);
+      for (int i : colRows[j]) add(i);
+      for (int q : colQuads[j])
+        for (int i : quadCols[q]) add(i);
+      std::sort(u.begin(), u.end());
+      colRows[j].assign(u.begin(), u.end());
+    }
+  });
+  std::vector<std::vector<int>>().swap(colQuads);
   std::vector<std::int64_t> blockStart(static_cast<std::size_t>(nFree) + 1, 0);
-  for (int j = 0; j < nFree; ++j) {
-    auto& c = colRows[j];
-    c.push_back(j);  // the diagonal always (damping)
-    std::sort(c.begin(), c.end());
-    c.erase(std::unique(c.begin(), c.end()), c.end());
-    blockStart[j + 1] = blockStart[j] + static_cast<std::int64_t>(c.size());
-  }
+  for (int j = 0; j < nFree; ++j) blockStart[j + 1] = blockStart[j] + static_cast<std::int64_t>(colRows[j].size());
   std::vector<int> blockRow(static_cast<std::size_t>(blockStart[nFree]));
   for (int j = 0; j < nFree; ++j) std::copy(colRows[j].begin(), colRows[j].end(), blockRow.begin() + blockStart[j]);
   std::vector<std::vector<int>>().swap(colRows);
