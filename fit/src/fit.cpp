@@ -956,6 +956,21 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
       const double W = w.sum();
       return W > 0 ? std::sqrt(w.dot(d.cwiseAbs2()) / W) : rms(d);
     };
+    // The polyhedron levels' regulariser, the same in every iteration of the level: c |L x|^2 with the
+    // umbrella operator L, or with the shape prior c |L x - L x_0|^2 (the umbrella vectors of the
+    // aligned generator's surface x_0 as the target instead of zero).
+    Sparse polyReg;
+    Eigen::MatrixX3d regTarget;
+    if (level <= 2) {
+      const PolyhedronTopology& T = level == 1 ? S.topology().generator : S.topology().manifold;
+      const Sparse L = umbrella(T);
+      const double c = o.beta * o.beta * static_cast<double>(n) / T.nVertices();
+      polyReg = c * Sparse(L.transpose() * L);
+      if (shapePrior) {
+        const Eigen::MatrixX3d& X0 = level == 1 ? generator0 : manifold0;
+        regTarget = c * (L.transpose() * (L * X0));
+      }
+    }
     double prevRms = progress(P.distance);
     int it = 0;
     bool converged = false;
@@ -981,23 +996,14 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
                     : level == 2 ? S.manifoldVertexWeights(P.feet[r])
                                  : S.controlPointWeights(P.feet[r]);
         });
-        Eigen::MatrixX3d X, regTarget;
+        Eigen::MatrixX3d X;
         Sparse reg;
         std::vector<int> freeIndex;
         int nFree = 0;
-        const double perPoint = static_cast<double>(n);
         if (level <= 2) {
           const PolyhedronTopology& T = level == 1 ? S.topology().generator : S.topology().manifold;
           X = level == 1 ? S.generatorPositions() : S.manifoldPositions();
-          const Sparse L = umbrella(T);
-          const double c = o.beta * o.beta * perPoint / T.nVertices();
-          reg = c * Sparse(L.transpose() * L);
-          if (shapePrior) {
-            // c |L x - L x_0|^2: the umbrella vectors of the aligned generator's surface (x_0) as the
-            // target instead of zero.
-            const Eigen::MatrixX3d& X0 = level == 1 ? generator0 : manifold0;
-            regTarget = c * (L.transpose() * (L * X0));
-          }
+          reg = polyReg;
           freeIndex.resize(T.nVertices());
           std::iota(freeIndex.begin(), freeIndex.end(), 0);
           nFree = T.nVertices();
