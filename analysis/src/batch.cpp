@@ -57,6 +57,11 @@ std::vector<std::pair<int, int>> findPairs(const Scene& scene, double distance, 
 }
 
 KeptMap KeptMap::of(const DistanceMap& map) {
+  if (map.nearest.size() != map.distance.size() || map.closest.rows() != map.distance.size())
+    CARPUS_THROW_INPUT("kept distance map: ", map.distance.size(), " distances but ", map.nearest.size(),
+                       " nearest indices and ", map.closest.rows(), " closest points");
+  if ((map.nearest.array() > 0).any())
+    CARPUS_THROW_INPUT("kept distance map: the map is against more than one bone (a nearest index > 0)");
   KeptMap k;
   k.distance = map.distance;
   k.normalDistance = map.normalDistance;

@@ -127,9 +127,6 @@ struct PyContactField {
 struct PySceneAnalysis {
   SceneAnalysis analysis;
   std::vector<std::string> bones, positions;
-  /// Per bone its samples and normals (own frame), and the poses: what expands a kept map.
-  std::vector<Eigen::MatrixX3d> samples, sampleNormals;
-  std::vector<std::vector<RigidTransform>> poses;
 };
 
 const SceneAnalysis& checkedAnalysis(const Scene& scene, const PySceneAnalysis& A) {
@@ -150,11 +147,7 @@ py::dict pairResultDict(const PySceneAnalysis& A, const PairResult& r) {
     contacts.append(c);
   }
   const auto& bones = A.bones;
-  py::object map = py::none();
-  if (r.map) {
-    const auto a = static_cast<std::size_t>(r.a);
-    map = py::cast(expandMap(A.samples[a], A.sampleNormals[a], A.poses[static_cast<std::size_t>(r.position)][a], *r.map));
-  }
+  py::object map = r.map ? py::cast(std::const_pointer_cast<KeptMap>(r.map)) : py::object(py::none());
   return py::dict("position"_a = A.positions[static_cast<std::size_t>(r.position)], "position_index"_a = r.position,
                   "pair"_a = py::make_tuple(bones[static_cast<std::size_t>(r.a)], bones[static_cast<std::size_t>(r.b)]),
                   "a"_a = r.a, "b"_a = r.b, "min_distance_mm"_a = distanceOrNone(r.minimum.distance),
@@ -286,6 +279,33 @@ void bindAnalysis(py::module_& m) {
         for (Eigen::Index i = 0; i < d.distance.size(); ++i) mn = std::min(mn, d.distance[i]);
         return detail::concat("carpus.analysis.DistanceMap(", d.distance.size(), " samples, min ", mn,
                               " mm, penetrating ", d.penetrating, ")");
+      });
+
+  py::class_<KeptMap, std::shared_ptr<KeptMap>>(
+      m, "KeptMap",
+      "What analyze_scene keeps of a pair's distance map (results[k]['map']): distance (per sample of bone a, "
+      "signed, inf beyond max_distance), normal_distance (when the scene asks for it), near_samples (samples "
+      "within the cut-off, ascending) and near_closest (their closest points on bone b, world frame). "
+      "expand_map(scene, analysis, k) gives the full DistanceMap. Array properties are copies.")
+      .def_property_readonly("distance", [](const KeptMap& k) { return vectorToArray(k.distance); },
+                             "(n,) signed distance to bone b, mm; < 0 inside it; inf when far.")
+      .def_property_readonly("normal_distance", [](const KeptMap& k) { return vectorToArray(k.normalDistance); },
+                             "(n,) distance along a's normal (with the scene's along_normal); empty otherwise.")
+      .def_property_readonly("near_samples",
+                             [](const KeptMap& k) {
+                               return intsToArray(Eigen::Map<const Eigen::VectorXi>(k.nearSamples.data(),
+                                                                                    static_cast<Eigen::Index>(k.nearSamples.size())));
+                             },
+                             "(m,) int32 indices of the samples within the cut-off.")
+      .def_property_readonly("near_closest", [](const KeptMap& k) { return toArray(k.nearClosest); },
+                             "(m, 3) closest point on bone b of each near sample, world frame.")
+      .def_readonly("penetrating", &KeptMap::penetrating, "Samples with distance < 0.")
+      .def_readonly("max_distance", &KeptMap::maxDistance, "The cut-off used, mm.")
+      .def_property_readonly("nbytes", &KeptMap::bytes, "Bytes of its arrays.")
+      .def("__len__", [](const KeptMap& k) { return k.distance.size(); })
+      .def("__repr__", [](const KeptMap& k) {
+        return detail::concat("carpus.analysis.KeptMap(", k.distance.size(), " samples, ", k.nearSamples.size(),
+                              " within ", k.maxDistance, " mm)");
       });
 
   m.def(
@@ -557,15 +577,8 @@ void bindAnalysis(py::module_& m) {
         o.threads = threads;
         o.keepMaps = keepMaps;
         PySceneAnalysis A;
-        for (const auto& b : s.bones) {
-          A.bones.push_back(b.name());
-          if (keepMaps) {
-            A.samples.push_back(b.samples());
-            A.sampleNormals.push_back(b.sampleNormals());
-          }
-        }
+        for (const auto& b : s.bones) A.bones.push_back(b.name());
         A.positions = s.positions;
-        A.poses = s.poses;
         py::gil_scoped_release release;
         A.analysis = analyzeScene(s, o);
         return A;
@@ -584,6 +597,18 @@ void bindAnalysis(py::module_& m) {
   m.def(
       "results_csv", [](const Scene& s, const PySceneAnalysis& A) { return resultsCsv(s, checkedAnalysis(s, A)); },
       py::arg("scene"), py::arg("analysis"), "results_csv(scene, analysis) -> str: the results.csv text.");
+  m.def(
+      "expand_map",
+      [](const Scene& s, const PySceneAnalysis& A, int index) {
+        const SceneAnalysis& R = checkedAnalysis(s, A);
+        if (index < 0 || index >= static_cast<int>(R.results.size()))
+          CARPUS_THROW_INPUT("result index ", index, " out of range [0, ", R.results.size(), ")");
+        return expandMap(s, R.results[static_cast<std::size_t>(index)]);
+      },
+      py::arg("scene"), py::arg("analysis"), py::arg("index"),
+      "expand_map(scene, analysis, index) -> DistanceMap: the full distance map of results[index] (bone a's "
+      "samples and normals in the position's pose, distances, nearest, closest points), rebuilt from the kept "
+      "compact map, equal to distance_map's. Needs keep_maps.");
   m.def(
       "result_mesh",
       [](const Scene& s, const PySceneAnalysis& A, int index) {

@@ -194,12 +194,26 @@ def test_scene_analysis(tmp_path):
     for c, t, rel in zip(neutral["contacts"], (1.0, 2.0), (0.05, 0.01)):  # coarser meshes than above
         assert c["threshold_mm"] == t and c["area_mm2"] == pytest.approx(cap_area(R_A, R_B, D, t), rel=rel)
     assert result.at("apart", ("A", "B"))["min_distance_mm"] == apart["min_distance_mm"]
-    assert isinstance(neutral["map"], an.DistanceMap)
+    kept = neutral["map"]
+    assert isinstance(kept, an.KeptMap) and len(kept) == len(scene.bones[0].samples)
     # Independent recomputation through the lower-level functions: the same numbers, bit for bit.
     A, B = scene.bones
     pose_b = scene.poses[0][1]
     m = an.distance_map(A, scene.poses[0][0], [(B, pose_b)], max_distance=scene.max_distance)
-    assert np.array_equal(m.distance, neutral["map"].distance)
+    assert np.array_equal(m.distance, kept.distance)
+    near = np.flatnonzero(np.isfinite(m.distance))
+    assert len(near) > 0 and np.array_equal(kept.near_samples, near)
+    assert np.array_equal(kept.near_closest, m.closest[near])
+    assert kept.nbytes < m.points.nbytes  # far less than the full map's five arrays
+    full = an.expand_map(scene, result, 0)
+    for name in ("points", "normals", "distance", "nearest", "closest"):
+        assert np.array_equal(getattr(full, name), getattr(m, name)), name
+    with pytest.raises(carpus.InvalidInput, match="out of range"):
+        an.expand_map(scene, result, 2)
+    dropped = an.analyze_scene(scene, threads=1, keep_maps=False)
+    assert dropped.results[0]["map"] is None
+    with pytest.raises(carpus.InvalidInput, match="keepMaps"):
+        an.expand_map(scene, dropped, 0)
     assert an.closest_pair(A, scene.poses[0][0], B, pose_b, m).distance == neutral["min_distance_mm"]
     field = an.ContactField(A, scene.poses[0][0], B, pose_b, m)
     assert field.region(2.0).area == neutral["contacts"][1]["area_mm2"]

@@ -188,6 +188,13 @@ TEST(Scene, KeptMapsExpandToTheDirectMapsBitForBit) {
   broken.nearSamples.back() = static_cast<int>(broken.distance.size());
   EXPECT_THAT([&] { ca::expandMap(s.bones[0].samples(), s.bones[0].sampleNormals(), RigidTransform(), broken); },
               ::testing::ThrowsMessage<carpus::InvalidInput>(HasSubstr("out of range")));
+  // A map against two bones (far first, so cap is nearest index 1) has no compact form: refused.
+  ca::DistanceMapOptions o2;
+  o2.maxDistance = 50;
+  const ca::DistanceMap two =
+      ca::distanceMap({&s.bones[0], s.poses[0][0]}, {{&s.bones[2], s.poses[0][2]}, {&s.bones[1], s.poses[0][1]}}, o2);
+  ASSERT_TRUE((two.nearest.array() == 1).any());
+  EXPECT_THAT([&] { ca::KeptMap::of(two); }, ::testing::ThrowsMessage<carpus::InvalidInput>(HasSubstr("more than one bone")));
   ca::AnalysisOptions dropped;
   dropped.keepMaps = false;
   const ca::SceneAnalysis b = ca::analyzeScene(s, dropped);
