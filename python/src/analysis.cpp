@@ -137,6 +137,14 @@ const SceneAnalysis& checkedAnalysis(const Scene& scene, const PySceneAnalysis& 
   return A.analysis;
 }
 
+/// results[index] of an analysis of this scene; InvalidInput for an index out of range.
+const PairResult& checkedResult(const Scene& scene, const PySceneAnalysis& A, int index) {
+  const SceneAnalysis& R = checkedAnalysis(scene, A);
+  if (index < 0 || index >= static_cast<int>(R.results.size()))
+    CARPUS_THROW_INPUT("result index ", index, " out of range [0, ", R.results.size(), ")");
+  return R.results[static_cast<std::size_t>(index)];
+}
+
 py::object distanceOrNone(double d) { return std::isfinite(d) ? py::object(py::float_(d)) : py::object(py::none()); }
 
 py::dict pairResultDict(const PySceneAnalysis& A, const PairResult& r) {
@@ -599,12 +607,7 @@ void bindAnalysis(py::module_& m) {
       py::arg("scene"), py::arg("analysis"), "results_csv(scene, analysis) -> str: the results.csv text.");
   m.def(
       "expand_map",
-      [](const Scene& s, const PySceneAnalysis& A, int index) {
-        const SceneAnalysis& R = checkedAnalysis(s, A);
-        if (index < 0 || index >= static_cast<int>(R.results.size()))
-          CARPUS_THROW_INPUT("result index ", index, " out of range [0, ", R.results.size(), ")");
-        return expandMap(s, R.results[static_cast<std::size_t>(index)]);
-      },
+      [](const Scene& s, const PySceneAnalysis& A, int index) { return expandMap(s, checkedResult(s, A, index)); },
       py::arg("scene"), py::arg("analysis"), py::arg("index"),
       "expand_map(scene, analysis, index) -> DistanceMap: the full distance map of results[index] (bone a's "
       "samples and normals in the position's pose, distances, nearest, closest points), rebuilt from the kept "
@@ -612,10 +615,7 @@ void bindAnalysis(py::module_& m) {
   m.def(
       "result_mesh",
       [](const Scene& s, const PySceneAnalysis& A, int index) {
-        const SceneAnalysis& R = checkedAnalysis(s, A);
-        if (index < 0 || index >= static_cast<int>(R.results.size()))
-          CARPUS_THROW_INPUT("result index ", index, " out of range [0, ", R.results.size(), ")");
-        return resultMesh(s, R, R.results[static_cast<std::size_t>(index)]);
+        return resultMesh(s, checkedAnalysis(s, A), checkedResult(s, A, index));
       },
       py::arg("scene"), py::arg("analysis"), py::arg("index"),
       "result_mesh(scene, analysis, index) -> Mesh: bone a's triangles of results[index] in the position's pose "
