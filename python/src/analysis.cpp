@@ -521,7 +521,7 @@ void bindAnalysis(py::module_& m) {
       "pair, position-major: position, position_index, pair (names), a, b, min_distance_mm (None when beyond the "
       "cut-off), closest_point_a/b, interpenetrating, refined, penetrating_samples, contacts (list of dicts "
       "threshold_mm, area_mm2, centroid, centroid_in_a, mean_distance_mm), threshold_for_target_mm, map "
-      "(DistanceMap or None)), seconds, samples.")
+      "(KeptMap or None; expand_map gives the DistanceMap)), seconds, samples.")
       .def_property_readonly("pairs", [](const PySceneAnalysis& A) { return A.analysis.pairs; },
                              "List of (a, b) bone indices analysed.")
       .def_property_readonly(
