@@ -918,11 +918,18 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
     }
   };
 
+  // P: the current projection. globalOnD: P is the global projection of all of D onto the current
+  // S (after the alignment and at the end of each level), which a level fitting all of D starts from
+  // instead of projecting again (the same S and D: the same result).
+  Projection P;
+  bool globalOnD = false;
   if (o.align) {
     const auto ta = Clock::now();
     const Similarity sim = align(S, D, o);
     S.setGeneratorPositions(sim.apply(S.generatorPositions()));
-    report(0, o.alignIterations, secondsSince(ta), project(S, D, nullptr, o.threads));
+    P = project(S, D, nullptr, o.threads);
+    globalOnD = true;
+    report(0, o.alignIterations, secondsSince(ta), P);
   }
 
   // The centroid constraints' target (robust scheme, FitOptions::shapePrior): the umbrella vectors of
@@ -931,7 +938,6 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
   const Eigen::MatrixX3d generator0 = S.generatorPositions(), manifold0 = S.manifoldPositions();
   const std::vector<SurfacePoint> edgeSites =
       o.scheme == Scheme::Robust && o.boundaryWeight > 0 ? boundarySites(S, 4) : std::vector<SurfacePoint>{};
-  Projection P;
   for (int level = 1; level <= o.levels; ++level) {
     const auto tl = Clock::now();
     // The polyhedron levels have few unknowns: a spatially even subsample of the data fits them as
@@ -942,7 +948,8 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
       subsample = evenSubsample(D, static_cast<Eigen::Index>(o.samplesPerVertex) * nVertices);
     const Eigen::MatrixX3d& Dl = subsample.rows() > 0 ? subsample : D;
     const Eigen::Index n = Dl.rows();
-    P = project(S, Dl, nullptr, o.threads);
+    if (!(globalOnD && &Dl == &D)) P = project(S, Dl, nullptr, o.threads);
+    globalOnD = false;
     const CellNeighbourhoods cells =
         o.scheme == Scheme::Robust && level >= 2 && o.coherenceCell > 0 ? cellNeighbourhoods(Dl, o.coherenceCell)
                                                                         : CellNeighbourhoods{};
@@ -1106,6 +1113,7 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
     if (res.status == Status::NumericalIssue) break;
     // A global projection at the end of each level (warm starts may miss a jump to another sheet).
     P = project(S, D, nullptr, o.threads);
+    globalOnD = true;
     report(level, std::min(it, o.maxIterations), secondsSince(tl), P);
     res.levels.back().patchesFitted = patchesFitted;
     if (!converged && res.status != Status::NumericalIssue) {
