@@ -1004,13 +1004,12 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
                                  : S.controlPointWeights(P.feet[r]);
         });
         Eigen::MatrixX3d X;
-        Sparse reg;
+        Sparse patchReg;  // level 3: the thin-plate term of the fitted patches
         std::vector<int> freeIndex;
         int nFree = 0;
         if (level <= 2) {
           const PolyhedronTopology& T = level == 1 ? S.topology().generator : S.topology().manifold;
           X = level == 1 ? S.generatorPositions() : S.manifoldPositions();
-          reg = polyReg;
           freeIndex.resize(T.nVertices());
           std::iota(freeIndex.begin(), freeIndex.end(), 0);
           nFree = T.nVertices();
@@ -1040,8 +1039,8 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
               for (int j = 0; j < nc; ++j)
                 if (TP(i, j) != 0) rt.emplace_back(c * nc + i, c * nc + j, lambda * TP(i, j));
           }
-          reg.resize(S.nCharts() * nc, S.nCharts() * nc);
-          reg.setFromTriplets(rt.begin(), rt.end());
+          patchReg.resize(S.nCharts() * nc, S.nCharts() * nc);
+          patchReg.setFromTriplets(rt.begin(), rt.end());
         }
         // Open boundary (robust scheme): rows that pull the boundary curve to the nearest data, so
         // that an open end stops at the outermost slice instead of extending beyond it.
@@ -1076,6 +1075,7 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
         // Point-to-plane on the polyhedron levels; level 3 stays point-to-point: its coupled x, y, z
         // system (3 x 25 unknowns per chart) costs ~10x more to factorise than three right-hand sides.
         const double tau = o.scheme == Scheme::Robust && level <= 2 ? o.tangentWeight : 1.0;
+        const Sparse& reg = level <= 2 ? polyReg : patchReg;
         if (nFree == 0 || !solveLevel(rows, *feet, *normals, tau, *weights, *target, reg, mu, freeIndex, nFree, X,
                                       level <= 2 && shapePrior ? &regTarget : nullptr)) {
           res.status = Status::NumericalIssue;
