@@ -10,6 +10,7 @@
 #include <string>
 #include <utility>
 
+#include "carpus/surface/allocator.h"
 #include "carpus/surface/error.h"
 #include "commands.h"
 
@@ -43,6 +44,7 @@ std::string commandList(const std::vector<carpus::cli::Command>& commands) {
 
 int main(int argc, char** argv) {
   using namespace carpus::cli;
+  carpus::retainFreedMemory();  // fits allocate a new system per iteration (allocator.h)
   std::vector<Command> commands = commandRegistry();
   std::stable_sort(commands.begin(), commands.end(),
                    [](const Command& a, const Command& b) { return a.order < b.order; });

@@ -11,6 +11,7 @@
 #include <filesystem>
 #include <string>
 
+#include "carpus/surface/allocator.h"
 #include "carpus/cohort/cohort.h"
 
 using namespace carpus;
@@ -59,4 +60,12 @@ BENCHMARK(BM_CohortSubjectsPerMinute)->Arg(1)->Arg(2)->Unit(benchmark::kSecond)-
 
 }  // namespace
 
-BENCHMARK_MAIN();
+// As the carpus tool does (apps/main.cpp): the allocator keeps freed memory (allocator.h).
+int main(int argc, char** argv) {
+  carpus::retainFreedMemory();
+  benchmark::Initialize(&argc, argv);
+  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+  return 0;
+}

@@ -13,6 +13,7 @@
 #include <optional>
 #include <string>
 
+#include "carpus/surface/allocator.h"
 #include "carpus/fit/fit.h"
 #include "carpus/fit/phantom.h"
 #include "carpus/surface/mesh_io.h"
@@ -109,4 +110,12 @@ BENCHMARK_CAPTURE(BM_FitPhantomScaphoid, dense, Scheme::Robust, true)
 BENCHMARK_CAPTURE(BM_FitPhantomScaphoid, seed, Scheme::Seed, false)
     ->ArgName("spacing_um")->Arg(100)->Unit(benchmark::kMillisecond)->Iterations(1);
 
-BENCHMARK_MAIN();
+// As the carpus tool does (apps/main.cpp): the allocator keeps freed memory (allocator.h).
+int main(int argc, char** argv) {
+  carpus::retainFreedMemory();
+  benchmark::Initialize(&argc, argv);
+  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+  return 0;
+}

@@ -7,6 +7,7 @@
 #include "bindings.h"
 #include "carpus/fit/fit.h"
 #include "carpus/fit/phantom.h"
+#include "carpus/surface/allocator.h"
 #include "carpus/surface/mesh_io.h"
 #include "carpus/surface/polyhedron.h"
 
@@ -190,6 +191,12 @@ void bindFit(py::module_& m) {
       },
       py::arg("distances"),
       "distance_statistics(distances (n,) mm) -> LevelReport: mean, rms, p95, max and ci95 of the distances.");
+
+  m.def("retain_freed_memory", &retainFreedMemory,
+        "retain_freed_memory() -> bool: tunes glibc's allocator for the whole process so that the per-iteration "
+        "systems of a fit reuse freed memory instead of faulting in new pages (about 10% off a dense fit; the "
+        "process then keeps its peak memory). The carpus tool does this itself; a script that runs many fits "
+        "may call it once. False where the C library is not glibc (docs/fit.md).");
 
   // ---- phantoms -----------------------------------------------------------------------------------
   m.def("shape_names", &phantomShapeNames,

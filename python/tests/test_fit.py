@@ -167,3 +167,10 @@ def test_open_end_follows_the_data_boundary():
     assert beyond["off"] > 2 * abs(beyond["rim"]) + 0.1
     with pytest.raises(carpus.InvalidInput, match=r"^fit: data boundary point 1 has a non-finite coordinate$"):
         fit.fit_surface(truth.vertices, G, data_boundary=[[0, 0, 0], [0, math.nan, 0]])
+
+
+def test_retain_freed_memory_is_accepted_on_glibc():
+    """The allocator tuning of the carpus tool (allocator.h): glibc accepts both thresholds."""
+    import platform
+    expected = platform.libc_ver()[0] == "glibc"
+    assert fit.retain_freed_memory() is expected

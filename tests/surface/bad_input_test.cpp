@@ -21,6 +21,7 @@
 #include <string>
 #include <vector>
 
+#include "carpus/surface/allocator.h"
 #include "carpus/surface/closest_point.h"
 #include "carpus/surface/error.h"
 #include "carpus/surface/mesh_io.h"
@@ -499,4 +500,14 @@ TEST(BadInput, FuzzerRegressionInputs) {
     EXPECT_NE(errorOf([&] { parseSurface(readText(p), "r.surface"); }), "") << p;
   }
   RecordProperty("inputs", n);
+}
+
+// The allocator tuning of the carpus tool and benchmarks (allocator.h): on glibc both settings are
+// accepted (a mmap threshold above 32 MB would be refused on 64-bit systems).
+TEST(Allocator, RetainFreedMemoryIsAcceptedByGlibc) {
+#if defined(__GLIBC__)
+  EXPECT_TRUE(carpus::retainFreedMemory());
+#else
+  EXPECT_FALSE(carpus::retainFreedMemory());
+#endif
 }

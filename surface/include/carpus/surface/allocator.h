@@ -1,0 +1,15 @@
+// Process-wide allocator tuning for programs built on carpus (the carpus tool, the benchmarks).
+#pragma once
+
+namespace carpus {
+
+/// Tunes the C library's allocator, for the whole process, to carpus's workload: blocks below 32 MB
+/// come from the heap instead of fresh memory mappings, and up to 256 MB of freed memory stays with
+/// the process instead of going back to the system. A fit builds and factorises a new sparse system
+/// in every iteration (CHOLMOD allocates its own workspace each time); without this, each one faults
+/// in fresh pages (docs/fit.md: dense real-bone fits 15-25% slower). Meant for a program's main(),
+/// not for library code: the cost is that the process keeps its peak memory. glibc only; elsewhere
+/// it does nothing and returns false.
+bool retainFreedMemory();
+
+}  // namespace carpus
