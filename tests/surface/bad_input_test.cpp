@@ -503,9 +503,19 @@ TEST(BadInput, FuzzerRegressionInputs) {
 }
 
 // The allocator tuning of the carpus tool and benchmarks (allocator.h): on glibc both settings are
-// accepted (a mmap threshold above 32 MB would be refused on 64-bit systems).
+// accepted (a mmap threshold above 32 MB would be refused on 64-bit systems). AddressSanitizer brings
+// its own allocator, which ignores mallopt.
+#if defined(__SANITIZE_ADDRESS__)
+#define CARPUS_TEST_ASAN 1
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+#define CARPUS_TEST_ASAN 1
+#endif
+#endif
 TEST(Allocator, RetainFreedMemoryIsAcceptedByGlibc) {
-#if defined(__GLIBC__)
+#if defined(CARPUS_TEST_ASAN)
+  GTEST_SKIP() << "AddressSanitizer's allocator replaces glibc's: mallopt does not apply";
+#elif defined(__GLIBC__)
   EXPECT_TRUE(carpus::retainFreedMemory());
 #else
   EXPECT_FALSE(carpus::retainFreedMemory());
