@@ -60,12 +60,8 @@ BENCHMARK(BM_CohortSubjectsPerMinute)->Arg(1)->Arg(2)->Unit(benchmark::kSecond)-
 
 }  // namespace
 
-// As the carpus tool does (apps/main.cpp): the allocator keeps freed memory (allocator.h).
-int main(int argc, char** argv) {
-  carpus::retainFreedMemory();
-  benchmark::Initialize(&argc, argv);
-  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
-  benchmark::RunSpecifiedBenchmarks();
-  benchmark::Shutdown();
-  return 0;
-}
+// As the carpus tool does in main (apps/main.cpp): the allocator keeps freed memory (allocator.h),
+// set before Google Benchmark's main runs.
+[[maybe_unused]] static const bool kFreedMemoryRetained = carpus::retainFreedMemory();
+
+BENCHMARK_MAIN();

@@ -110,12 +110,8 @@ BENCHMARK_CAPTURE(BM_FitPhantomScaphoid, dense, Scheme::Robust, true)
 BENCHMARK_CAPTURE(BM_FitPhantomScaphoid, seed, Scheme::Seed, false)
     ->ArgName("spacing_um")->Arg(100)->Unit(benchmark::kMillisecond)->Iterations(1);
 
-// As the carpus tool does (apps/main.cpp): the allocator keeps freed memory (allocator.h).
-int main(int argc, char** argv) {
-  carpus::retainFreedMemory();
-  benchmark::Initialize(&argc, argv);
-  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
-  benchmark::RunSpecifiedBenchmarks();
-  benchmark::Shutdown();
-  return 0;
-}
+// As the carpus tool does in main (apps/main.cpp): the allocator keeps freed memory (allocator.h),
+// set before Google Benchmark's main runs.
+[[maybe_unused]] static const bool kFreedMemoryRetained = carpus::retainFreedMemory();
+
+BENCHMARK_MAIN();
