@@ -10,6 +10,7 @@
 #include <mutex>
 
 #include "carpus/surface/error.h"
+#include "map_start.h"
 
 namespace carpus::analysis {
 
@@ -86,16 +87,11 @@ DistanceMap expandMap(const Eigen::MatrixX3d& samples, const Eigen::MatrixX3d& s
   if (kept.nearClosest.rows() != static_cast<Eigen::Index>(kept.nearSamples.size()))
     CARPUS_THROW_INPUT("kept distance map: ", kept.nearSamples.size(), " near samples but ", kept.nearClosest.rows(),
                        " closest points");
-  // The same expressions as distanceMap, so the same bits.
-  DistanceMap m;
-  m.maxDistance = kept.maxDistance;
+  // The start distanceMap has, so the same bits.
+  DistanceMap m = internal::unmeasuredMap(samples, sampleNormals, pose, kept.maxDistance);
   m.penetrating = kept.penetrating;
-  m.points = pose.applyToRows(samples);
-  m.normals = sampleNormals * pose.rotation.transpose();
   m.distance = kept.distance;
   m.normalDistance = kept.normalDistance;
-  m.nearest = Eigen::VectorXi::Constant(n, -1);
-  m.closest = m.points;
   for (std::size_t r = 0; r < kept.nearSamples.size(); ++r) {
     const int i = kept.nearSamples[r];
     if (i < 0 || i >= n) CARPUS_THROW_INPUT("kept distance map: near sample ", i, " out of range [0, ", n, ")");

@@ -8,6 +8,7 @@
 #include <unordered_map>
 
 #include "carpus/surface/error.h"
+#include "map_start.h"
 #include "parallel_range.h"
 
 namespace carpus::analysis {
@@ -65,13 +66,7 @@ DistanceMap distanceMap(const PosedBone& A, const std::vector<PosedBone>& others
     CARPUS_THROW_INPUT("distance map: the maximum distance must be > 0 mm, got ", options.maxDistance);
   const Bone& a = *A.bone;
   const int n = static_cast<int>(a.samples().rows());
-  DistanceMap m;
-  m.maxDistance = options.maxDistance;
-  m.points = A.pose.applyToRows(a.samples());
-  m.normals = a.sampleNormals() * A.pose.rotation.transpose();
-  m.distance = Eigen::VectorXd::Constant(n, kInf);
-  m.nearest = Eigen::VectorXi::Constant(n, -1);
-  m.closest = m.points;
+  DistanceMap m = internal::unmeasuredMap(a.samples(), a.sampleNormals(), A.pose, options.maxDistance);
   if (options.alongNormal) m.normalDistance = Eigen::VectorXd::Constant(n, kInf);
 
   // Bone frame of each other bone: y = inv(pose_j) x_world. Bones whose padded box is farther than
