@@ -194,7 +194,7 @@ void bindFit(py::module_& m) {
 
   m.def("retain_freed_memory", &retainFreedMemory,
         "retain_freed_memory() -> bool: tunes glibc's allocator for the whole process so that the per-iteration "
-        "systems of a fit reuse freed memory instead of faulting in new pages (about 10% off a dense fit; the "
+        "systems of a fit reuse freed memory instead of faulting in new pages (about 15% off a dense fit; the "
         "process then keeps its peak memory). The carpus tool does this itself; a script that runs many fits "
         "may call it once. False where the C library is not glibc (docs/fit.md).");
 
