@@ -618,17 +618,51 @@ struct WeightAccumulator {
 }  // namespace
 
 SparseWeights ManifoldSurface::manifoldVertexWeights(const SurfacePoint& p) const {
-  const SparseWeights cw = controlPointWeights(p);
-  const int nc = topology_->nControlPerPatch();
+  // The control-point weights of each active chart (its blend share times the tensor-product basis
+  // on a (degree + 1)^2 block of its grid) through that chart's patch operator F (grid^2 x its
+  // columns, column-major): per column one contiguous dot product over the block, then one add per
+  // column into the accumulator, instead of one per (control point, column). A column is listed when
+  // F has a non-zero in the block, as when the control-point weights were scattered one by one.
+  const ChartAtlas& atlas = topology_->atlas;
+  const int m = topology_->options.grid, deg = topology_->options.degree;
+  const BSplineBasis1D basis(deg, m);
+  double bs[4];
+  Complex ws[4];
+  double den = 0;
+  for (int k = 0; k < 4; ++k) {
+    const CornerMap& c = atlas.corner(p.quad, k);
+    const Complex z = c.cornerCoordinate(p.s, p.t);
+    bs[k] = 0;
+    if (abs2(z) >= c.supportRadiusZ * c.supportRadiusZ) continue;
+    ws[k] = c.chartCoordinate(z);
+    bs[k] = atlas.blend().evaluate(absFast((ws[k])));
+    den += bs[k];
+  }
   thread_local WeightAccumulator acc;
   acc.reset(static_cast<std::size_t>(topology_->manifold.nVertices()));
-  for (const auto& [index, weight] : cw) {
-    const int chart = index / nc, row = index % nc;
+  double Nu[kMaxDegree + 1], Nv[kMaxDegree + 1];
+  for (int k = 0; k < 4; ++k) {
+    if (!(bs[k] > 0)) continue;
+    const int chart = atlas.corner(p.quad, k).vertex;
+    const double wk = bs[k] / den;
+    const int iu = basis.evaluate(ws[k].real(), Nu);
+    const int iv = basis.evaluate(ws[k].imag(), Nv);
     const Eigen::MatrixXd& F = topology_->patchOperator[chart];
     const auto& cols = topology_->patchColumns[chart];
     for (std::size_t c = 0; c < cols.size(); ++c) {
-      const double f = F(row, static_cast<Eigen::Index>(c));
-      if (f != 0.0) acc.add(cols[c], weight * f);
+      const double* col = F.data() + static_cast<std::size_t>(c) * static_cast<std::size_t>(F.rows());
+      double sum = 0;
+      bool nonZero = false;
+      for (int a = 0; a <= deg; ++a) {
+        const double* f = col + (iu + a) * m + iv;
+        double row = 0;
+        for (int b = 0; b <= deg; ++b) {
+          row += Nv[b] * f[b];
+          nonZero = nonZero || f[b] != 0.0;
+        }
+        sum += Nu[a] * row;
+      }
+      if (nonZero) acc.add(cols[c], wk * sum);
     }
   }
   return acc.take();

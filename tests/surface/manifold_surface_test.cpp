@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <map>
 #include <random>
 
 #include "carpus/surface/error.h"
@@ -289,6 +290,39 @@ TEST(ManifoldSurface, DefaultSurfaceIsCloseToCatmullClarkLimit) {
     std::printf("%s: default surface vs limit max error %.4g of the diagonal\n", s.name, worst / diag);
     EXPECT_LT(worst, 0.01 * diag) << s.name << ": " << worst / diag;
     RecordProperty(std::string(s.name) + "_limit_error_rel", std::to_string(worst / diag));
+  }
+}
+
+// manifoldVertexWeights contracts each chart's control-point weights with its patch operator; the row
+// must equal the plain composition (every control-point weight times its operator row, summed per
+// manifold vertex) in its entries and its pattern (a vertex listed iff the operator has a non-zero
+// on the weighted block), since the fit places rows into a precomputed block pattern.
+TEST(ManifoldSurface, ManifoldVertexWeightsAreTheControlPointWeightsThroughThePatchOperators) {
+  for (const Shape& s : shapes()) {
+    const ManifoldSurface S = ManifoldSurface::fromGenerator(poly(s.mesh));
+    const SurfaceTopology& T = S.topology();
+    const int nc = T.nControlPerPatch();
+    int rows = 0;
+    for (const SurfacePoint& p : randomPoints(S.nQuads(), 200, 11)) {
+      std::map<int, double> ref;
+      for (const auto& [index, weight] : S.controlPointWeights(p)) {
+        const int chart = index / nc, row = index % nc;
+        const Eigen::MatrixXd& F = T.patchOperator[static_cast<std::size_t>(chart)];
+        const auto& cols = T.patchColumns[static_cast<std::size_t>(chart)];
+        for (std::size_t c = 0; c < cols.size(); ++c)
+          if (F(row, static_cast<Eigen::Index>(c)) != 0.0) ref[cols[c]] += weight * F(row, static_cast<Eigen::Index>(c));
+      }
+      const SparseWeights got = S.manifoldVertexWeights(p);
+      ASSERT_EQ(got.size(), ref.size()) << s.name << ": quad " << p.quad << " (" << p.s << ", " << p.t << ")";
+      auto it = ref.begin();
+      for (const auto& [index, weight] : got) {
+        ASSERT_EQ(index, it->first) << s.name;
+        EXPECT_NEAR(weight, it->second, 1e-14 * (1 + std::abs(it->second))) << s.name << ": vertex " << index;
+        ++it;
+      }
+      ++rows;
+    }
+    EXPECT_EQ(rows, 200);
   }
 }
 
