@@ -172,12 +172,24 @@ std::shared_ptr<const SurfaceTopology> buildSurfaceTopology(const PolyhedronTopo
         if (absFast(w) < fitRadius) rows.emplace_back(w, r);
       }
     }
-    // Columns: manifold vertices the samples depend on.
+    // Columns: manifold vertices the samples depend on (each once: a per-thread stamp, then a sort of
+    // the few distinct ones, instead of sorting every sample's stencil entries).
+    thread_local std::vector<int> stamp;
+    thread_local int stampValue = 0;
+    if (stamp.size() < static_cast<std::size_t>(M.nVertices())) {
+      stamp.assign(static_cast<std::size_t>(M.nVertices()), 0);
+      stampValue = 0;
+    }
+    ++stampValue;
     std::vector<int> cols;
     for (const auto& [w, r] : rows)
-      for (SparseMatrix::InnerIterator it(samples.weights, r); it; ++it) cols.push_back(static_cast<int>(it.col()));
+      for (SparseMatrix::InnerIterator it(samples.weights, r); it; ++it) {
+        int& st = stamp[static_cast<std::size_t>(it.col())];
+        if (st == stampValue) continue;
+        st = stampValue;
+        cols.push_back(static_cast<int>(it.col()));
+      }
     std::sort(cols.begin(), cols.end());
-    cols.erase(std::unique(cols.begin(), cols.end()), cols.end());
     const int ns = static_cast<int>(rows.size());
     Eigen::MatrixXd A = Eigen::MatrixXd::Zero(ns, nc);
     Eigen::MatrixXd L = Eigen::MatrixXd::Zero(ns, static_cast<Eigen::Index>(cols.size()));

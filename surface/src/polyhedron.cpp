@@ -4,20 +4,11 @@
 #include <algorithm>
 #include <cmath>
 #include <numeric>
-#include <unordered_map>
 
 #include "carpus/surface/error.h"
 #include "carpus/surface/mesh_io.h"
 
 namespace carpus {
-namespace {
-
-std::uint64_t directedKey(int a, int b) {
-  return (static_cast<std::uint64_t>(static_cast<std::uint32_t>(a)) << 32) |
-         static_cast<std::uint32_t>(b);
-}
-
-}  // namespace
 
 PolyhedronTopology::PolyhedronTopology(int nVertices, const std::vector<std::vector<int>>& faces,
                                        const std::string& context)
@@ -36,28 +27,20 @@ PolyhedronTopology::PolyhedronTopology(int nVertices, const std::vector<std::vec
       if (v < 0 || v >= nVertices)
         CARPUS_THROW_INPUT(context, ": face ", f, " has vertex index ", v, " but there are ",
                            nVertices, " vertices");
-    std::vector<int> sorted = face;
-    std::sort(sorted.begin(), sorted.end());
-    auto dup = std::adjacent_find(sorted.begin(), sorted.end());
-    if (dup != sorted.end())
-      CARPUS_THROW_INPUT(context, ": face ", f, " has a repeated vertex ", *dup);
+    // The smallest repeated vertex, if any (small faces pairwise, with no copy; large ones sorted).
+    int dup = -1;
+    if (face.size() <= 32) {
+      for (std::size_t i = 0; i < face.size(); ++i)
+        for (std::size_t j = i + 1; j < face.size(); ++j)
+          if (face[i] == face[j] && (dup < 0 || face[i] < dup)) dup = face[i];
+    } else {
+      std::vector<int> sorted = face;
+      std::sort(sorted.begin(), sorted.end());
+      const auto it = std::adjacent_find(sorted.begin(), sorted.end());
+      if (it != sorted.end()) dup = *it;
+    }
+    if (dup >= 0) CARPUS_THROW_INPUT(context, ": face ", f, " has a repeated vertex ", dup);
     nHalf += face.size();
-  }
-
-  // Non-manifold edges: an undirected edge used by more than two faces.
-  {
-    std::unordered_map<std::uint64_t, std::vector<int>> undirected;
-    undirected.reserve(nHalf);
-    for (std::size_t f = 0; f < faces.size(); ++f)
-      for (std::size_t i = 0; i < faces[f].size(); ++i) {
-        const int a = faces[f][i], b = faces[f][(i + 1) % faces[f].size()];
-        auto& users = undirected[directedKey(std::min(a, b), std::max(a, b))];
-        users.push_back(static_cast<int>(f));
-        if (users.size() > 2)
-          CARPUS_THROW_INPUT(context, ": edge (", std::min(a, b), ", ", std::max(a, b),
-                             ") is non-manifold: shared by faces ", users[0], ", ", users[1],
-                             " and ", users[2], "; a manifold edge has at most 2 faces");
-      }
   }
 
   origin_.resize(nHalf);
@@ -68,37 +51,74 @@ PolyhedronTopology::PolyhedronTopology(int nVertices, const std::vector<std::vec
   edge_.assign(nHalf, -1);
   faceHalfedge_.resize(faces.size());
   faceDegree_.resize(faces.size());
-
-  std::unordered_map<std::uint64_t, int> directed;
-  directed.reserve(nHalf * 2);
-  int h = 0;
-  for (std::size_t f = 0; f < faces.size(); ++f) {
-    const auto& face = faces[f];
-    const int n = static_cast<int>(face.size());
-    faceHalfedge_[f] = h;
-    faceDegree_[f] = n;
-    for (int i = 0; i < n; ++i) {
-      const int hi = h + i;
-      origin_[hi] = face[i];
-      next_[hi] = h + (i + 1) % n;
-      prev_[hi] = h + (i + n - 1) % n;
-      face_[hi] = static_cast<int>(f);
-      const int a = face[i], b = face[(i + 1) % n];
-      auto [it, inserted] = directed.emplace(directedKey(a, b), hi);
-      if (!inserted)
-        CARPUS_THROW_INPUT(context, ": faces ", face_[it->second], " and ", f,
-                           " traverse edge ", a, "->", b,
-                           " in the same direction (inconsistent orientation)");
+  {
+    int h = 0;
+    for (std::size_t f = 0; f < faces.size(); ++f) {
+      const auto& face = faces[f];
+      const int n = static_cast<int>(face.size());
+      faceHalfedge_[f] = h;
+      faceDegree_[f] = n;
+      for (int i = 0; i < n; ++i) {
+        const int hi = h + i;
+        origin_[hi] = face[i];
+        next_[hi] = h + (i + 1) % n;
+        prev_[hi] = h + (i + n - 1) % n;
+        face_[hi] = static_cast<int>(f);
+      }
+      h += n;
     }
-    h += n;
+  }
+  // The half-edges leaving each vertex, in index order (compressed rows): edge lookups scan one
+  // vertex's few outgoing half-edges instead of hashing every edge.
+  std::vector<int> outStart(static_cast<std::size_t>(nVertices) + 1, 0), outList(nHalf);
+  for (std::size_t hi = 0; hi < nHalf; ++hi) ++outStart[static_cast<std::size_t>(origin_[hi]) + 1];
+  for (int v = 0; v < nVertices; ++v) outStart[v + 1] += outStart[v];
+  {
+    std::vector<int> fill(outStart.begin(), outStart.end() - 1);
+    for (std::size_t hi = 0; hi < nHalf; ++hi) outList[fill[origin_[hi]]++] = static_cast<int>(hi);
+  }
+  auto target = [&](int hi) { return origin_[next_[hi]]; };
+
+  // Non-manifold edges: an undirected edge used by more than two faces, reported at its third use
+  // in face order (the first such use), with the faces of its first three uses.
+  for (int hi = 0; hi < static_cast<int>(nHalf); ++hi) {
+    const int a = origin_[hi], b = target(hi);
+    int earlier[2], n = 0;
+    for (int k = outStart[a]; k < outStart[a + 1] && outList[k] < hi; ++k)
+      if (target(outList[k]) == b && n < 2) earlier[n++] = outList[k];
+    for (int k = outStart[b]; k < outStart[b + 1] && outList[k] < hi; ++k)
+      if (target(outList[k]) == a) {
+        if (n < 2) {
+          earlier[n++] = outList[k];
+        } else if (outList[k] < earlier[1]) {  // keep the two smallest indices
+          earlier[1] = outList[k];
+        }
+        if (n == 2 && earlier[1] < earlier[0]) std::swap(earlier[0], earlier[1]);
+      }
+    if (n == 2)
+      CARPUS_THROW_INPUT(context, ": edge (", std::min(a, b), ", ", std::max(a, b),
+                         ") is non-manifold: shared by faces ", face_[earlier[0]], ", ", face_[earlier[1]],
+                         " and ", face_[hi], "; a manifold edge has at most 2 faces");
+  }
+
+  // Orientation: no directed edge twice; the first repeat in face order is reported.
+  for (int hi = 0; hi < static_cast<int>(nHalf); ++hi) {
+    const int a = origin_[hi], b = target(hi);
+    for (int k = outStart[a]; k < outStart[a + 1] && outList[k] < hi; ++k)
+      if (target(outList[k]) == b)
+        CARPUS_THROW_INPUT(context, ": faces ", face_[outList[k]], " and ", face_[hi], " traverse edge ", a, "->",
+                           b, " in the same direction (inconsistent orientation)");
   }
 
   // Twins and undirected edges. An undirected edge with more than 2 faces necessarily repeats a
   // direction, which was reported above; here every directed edge has at most one twin.
   for (int hi = 0; hi < static_cast<int>(nHalf); ++hi) {
-    const int a = origin_[hi], b = origin_[next_[hi]];
-    auto it = directed.find(directedKey(b, a));
-    if (it != directed.end()) twin_[hi] = it->second;
+    const int a = origin_[hi], b = target(hi);
+    for (int k = outStart[b]; k < outStart[b + 1]; ++k)
+      if (target(outList[k]) == a) {
+        twin_[hi] = outList[k];
+        break;
+      }
   }
   for (int hi = 0; hi < static_cast<int>(nHalf); ++hi) {
     if (edge_[hi] >= 0) continue;
@@ -109,19 +129,19 @@ PolyhedronTopology::PolyhedronTopology(int nVertices, const std::vector<std::vec
   }
 
   // Vertices: one fan of faces each (manifold vertex), no isolated vertices.
-  std::vector<std::vector<int>> outgoing(nVertices);
-  for (int hi = 0; hi < static_cast<int>(nHalf); ++hi) outgoing[origin_[hi]].push_back(hi);
   vertexHalfedge_.assign(nVertices, -1);
   valence_.assign(nVertices, 0);
   boundaryVertex_.assign(nVertices, 0);
   for (int v = 0; v < nVertices; ++v) {
-    const auto& out = outgoing[v];
-    if (out.empty()) CARPUS_THROW_INPUT(context, ": vertex ", v, " is used by no face (isolated)");
-    int start = out.front();
+    const int* outBegin = outList.data() + outStart[v];
+    const int* outEnd = outList.data() + outStart[v + 1];
+    const std::size_t nOut = static_cast<std::size_t>(outEnd - outBegin);
+    if (nOut == 0) CARPUS_THROW_INPUT(context, ": vertex ", v, " is used by no face (isolated)");
+    int start = *outBegin;
     int nBoundaryOut = 0;
-    for (int ho : out)
-      if (twin_[ho] < 0) {
-        start = ho;
+    for (const int* ho = outBegin; ho != outEnd; ++ho)
+      if (twin_[*ho] < 0) {
+        start = *ho;
         ++nBoundaryOut;
       }
     if (nBoundaryOut > 1)
@@ -132,11 +152,11 @@ PolyhedronTopology::PolyhedronTopology(int nVertices, const std::vector<std::vec
     do {
       ++count;
       cur = twin_[prev_[cur]];
-    } while (cur >= 0 && cur != start && count <= static_cast<int>(out.size()));
-    if (count != static_cast<int>(out.size()))
+    } while (cur >= 0 && cur != start && count <= static_cast<int>(nOut));
+    if (count != static_cast<int>(nOut))
       CARPUS_THROW_INPUT(context, ": vertex ", v,
                          " is non-manifold: its faces form more than one fan (", count, " of ",
-                         out.size(), " faces are reached around it)");
+                         nOut, " faces are reached around it)");
     vertexHalfedge_[v] = start;
     valence_[v] = count;
     boundaryVertex_[v] = nBoundaryOut > 0;

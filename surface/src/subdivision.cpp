@@ -1,6 +1,8 @@
 #include "carpus/surface/subdivision.h"
 
+#include <algorithm>
 #include <array>
+#include <vector>
 
 #include "carpus/surface/error.h"
 
@@ -14,6 +16,52 @@ SparseMatrix fromTriplets(int rows, int cols, const std::vector<Triplet>& triple
   m.setFromTriplets(triplets.begin(), triplets.end());
   m.makeCompressed();
   return m;
+}
+
+// A * B for row-major A, B (Gustavson: each row of the product accumulates B's rows, scaled by that
+// row's entries of A, in a dense row with a list of the columns touched, then sorted): no
+// conversion between storage orders. Each entry sums its terms in the order of A's row, so the
+// result does not depend on anything but A and B. Exact zeros are dropped (as prune(0.0) would).
+SparseMatrix rowMajorProduct(const SparseMatrix& A, const SparseMatrix& B) {
+  CARPUS_ASSERT(A.cols() == B.rows(), "sparse product: inner dimensions differ");
+  const Eigen::Index n = A.rows();
+  std::vector<double> acc(static_cast<std::size_t>(B.cols()), 0.0);
+  std::vector<char> used(static_cast<std::size_t>(B.cols()), 0);
+  std::vector<int> touched;
+  std::vector<int> outer(static_cast<std::size_t>(n) + 1, 0);
+  std::vector<int> inner;
+  std::vector<double> value;
+  inner.reserve(static_cast<std::size_t>(A.nonZeros()) * 4);
+  value.reserve(static_cast<std::size_t>(A.nonZeros()) * 4);
+  for (Eigen::Index r = 0; r < n; ++r) {
+    for (SparseMatrix::InnerIterator a(A, r); a; ++a)
+      for (SparseMatrix::InnerIterator b(B, a.col()); b; ++b) {
+        const int c = static_cast<int>(b.col());
+        if (!used[static_cast<std::size_t>(c)]) {
+          used[static_cast<std::size_t>(c)] = 1;
+          touched.push_back(c);
+        }
+        acc[static_cast<std::size_t>(c)] += a.value() * b.value();
+      }
+    std::sort(touched.begin(), touched.end());
+    for (int c : touched) {
+      const double v = acc[static_cast<std::size_t>(c)];
+      if (v != 0.0) {
+        inner.push_back(c);
+        value.push_back(v);
+      }
+      acc[static_cast<std::size_t>(c)] = 0.0;
+      used[static_cast<std::size_t>(c)] = 0;
+    }
+    touched.clear();
+    outer[static_cast<std::size_t>(r) + 1] = static_cast<int>(inner.size());
+  }
+  SparseMatrix out(n, B.cols());
+  out.resizeNonZeros(static_cast<Eigen::Index>(inner.size()));
+  std::copy(outer.begin(), outer.end(), out.outerIndexPtr());
+  std::copy(inner.begin(), inner.end(), out.innerIndexPtr());
+  std::copy(value.begin(), value.end(), out.valuePtr());
+  return out;
 }
 
 }  // namespace
@@ -88,8 +136,7 @@ SubdivisionStep catmullClark(const PolyhedronTopology& coarse, int levels) {
   SubdivisionStep result = catmullClarkStep(coarse);
   for (int l = 1; l < levels; ++l) {
     SubdivisionStep next = catmullClarkStep(result.topology);
-    SparseMatrix R = next.matrix * result.matrix;
-    R.prune(0.0);
+    SparseMatrix R = rowMajorProduct(next.matrix, result.matrix);
     result = SubdivisionStep{std::move(next.topology), std::move(R)};
   }
   return result;
@@ -157,7 +204,7 @@ LimitSamples sampleLimitSurface(const PolyhedronTopology& quads, int depth) {
     }
     frames = std::move(childFrames);
     if (haveR) {
-      SparseMatrix next = step.matrix * R;
+      SparseMatrix next = rowMajorProduct(step.matrix, R);
       R = std::move(next);
     } else {
       R = step.matrix;
@@ -182,7 +229,7 @@ LimitSamples sampleLimitSurface(const PolyhedronTopology& quads, int depth) {
     }
   }
   const SparseMatrix L = limitStencils(topo);
-  out.weights = haveR ? SparseMatrix(L * R) : L;
+  out.weights = haveR ? rowMajorProduct(L, R) : L;
   return out;
 }
 
