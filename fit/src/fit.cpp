@@ -241,9 +241,10 @@ bool solveLevel(const std::vector<SparseWeights>& rows, const std::vector<Surfac
     c.erase(std::unique(c.begin(), c.end()), c.end());
   });
   // Column j's block rows: the union of quadCols[q] over the quads q with j among their columns, the
-  // regulariser's entries and the diagonal (always: damping). A stamp per row index keeps each row
-  // once, so only the distinct rows are sorted (a concatenation holds each about as often as the
-  // quads around it).
+  // regulariser's entries and the diagonal (always: damping), from j down: the matrix is symmetric
+  // and the solvers read its lower triangle only, so only that is assembled. A stamp per row index
+  // keeps each row once, so only the distinct rows are sorted (a concatenation holds each about as
+  // often as the quads around it).
   std::vector<std::vector<int>> colQuads(static_cast<std::size_t>(nFree));
   for (int q = 0; q < nQuads; ++q)
     for (int j : quadCols[q]) colQuads[j].push_back(q);
@@ -257,7 +258,7 @@ bool solveLevel(const std::vector<SparseWeights>& rows, const std::vector<Surfac
     for (int j = range.begin(); j < range.end(); ++j) {
       u.clear();
       auto add = [&](int i) {
-        if (stamp[i] == j) return;
+        if (i < j || stamp[i] == j) return;
         stamp[i] = j;
         u.push_back(i);
       };
@@ -347,7 +348,7 @@ bool solveLevel(const std::vector<SparseWeights>& rows, const std::vector<Surfac
       for (int jl = 0; jl < K; ++jl) {
         const int j = cols[jl];
         std::int64_t p = blockStart[j];
-        for (int il = 0; il < K; ++il) {
+        for (int il = jl; il < K; ++il) {  // cols is sorted: rows from j down
           while (blockRow[p] < cols[il]) ++p;  // both sorted: a merge walk
           double* v = &vals[static_cast<std::size_t>(p) * bb];
           for (int c = 0; c < b; ++c)
@@ -365,6 +366,7 @@ bool solveLevel(const std::vector<SparseWeights>& rows, const std::vector<Surfac
       const int fi = freeIndex[it.row()], fj = freeIndex[it.col()];
       if (fi < 0) continue;
       if (fj >= 0) {
+        if (fi < fj) continue;  // the upper triangle is not assembled
         double* v = &vals[static_cast<std::size_t>(blockPosition(fi, fj)) * bb];
         for (int c = 0; c < b; ++c) v[c * b + c] += it.value();
       } else {
@@ -378,9 +380,10 @@ bool solveLevel(const std::vector<SparseWeights>& rows, const std::vector<Surfac
       if (f < 0) continue;
       for (int c = 0; c < 3; ++c) (coupled ? rhs(3 * f + c, 0) : rhs(f, c)) += (*regRhs)(static_cast<Eigen::Index>(i), c);
     }
-  // The scalar matrix: column b j + c holds rows b i + r of every block (i, j).
+  // The scalar matrix (lower triangle): column b j + c holds rows b i + r of every block (i, j), i >= j,
+  // and of the diagonal block (every column has one) the rows r >= c.
   Sparse N(dim, dim);
-  N.resizeNonZeros(static_cast<Eigen::Index>(vals.size()));
+  N.resizeNonZeros(static_cast<Eigen::Index>(vals.size()) - static_cast<Eigen::Index>(nFree) * (bb - b) / 2);
   {
     int* outer = N.outerIndexPtr();
     int* inner = N.innerIndexPtr();
@@ -390,13 +393,14 @@ bool solveLevel(const std::vector<SparseWeights>& rows, const std::vector<Surfac
     for (int j = 0; j < nFree; ++j)
       for (int c = 0; c < b; ++c) {
         for (std::int64_t p = blockStart[j]; p < blockStart[j + 1]; ++p)
-          for (int r = 0; r < b; ++r) {
+          for (int r = blockRow[p] == j ? c : 0; r < b; ++r) {  // the diagonal block from its diagonal down
             inner[k] = b * blockRow[p] + r;
             value[k] = vals[static_cast<std::size_t>(p) * bb + c * b + r];
             ++k;
           }
         outer[b * j + c + 1] = static_cast<int>(k);
       }
+    CARPUS_ASSERT(k == N.nonZeros(), "normal matrix: ", k, " entries written for ", N.nonZeros());
   }
   std::vector<double>().swap(vals);
   Eigen::MatrixXd x0(dim, coupled ? 1 : 3);
