@@ -564,6 +564,27 @@ SurfaceGeometry ManifoldSurface::geometry(const SurfacePoint& p) const {
 
 namespace {
 
+// The blend value of each corner's chart at p (0 outside its support), the chart coordinates where
+// it is inside, and their sum: chart k's share of S(p) is b[k] / sum.
+struct ChartShares {
+  double b[4] = {0, 0, 0, 0};
+  Complex w[4];
+  double sum = 0;
+};
+
+ChartShares chartShares(const ChartAtlas& atlas, const SurfacePoint& p) {
+  ChartShares out;
+  for (int k = 0; k < 4; ++k) {
+    const CornerMap& c = atlas.corner(p.quad, k);
+    const Complex z = c.cornerCoordinate(p.s, p.t);
+    if (abs2(z) >= c.supportRadiusZ * c.supportRadiusZ) continue;
+    out.w[k] = c.chartCoordinate(z);
+    out.b[k] = atlas.blend().evaluate(absFast(out.w[k]));
+    out.sum += out.b[k];
+  }
+  return out;
+}
+
 }  // namespace
 
 SparseWeights ManifoldSurface::controlPointWeights(const SurfacePoint& p) const {
@@ -571,28 +592,14 @@ SparseWeights ManifoldSurface::controlPointWeights(const SurfacePoint& p) const 
   const int m = topology_->options.grid, deg = topology_->options.degree;
   const BSplineBasis1D basis(deg, m);
   double Nu[kMaxDegree + 1], Nv[kMaxDegree + 1];
-  double bs[4];
-  int active[4];
-  Complex ws[4];
-  double den = 0;
-  for (int k = 0; k < 4; ++k) {
-    const CornerMap& c = atlas.corner(p.quad, k);
-    const Complex z = c.cornerCoordinate(p.s, p.t);
-    bs[k] = 0;
-    active[k] = 0;
-    if (abs2(z) >= c.supportRadiusZ * c.supportRadiusZ) continue;
-    ws[k] = c.chartCoordinate(z);
-    bs[k] = atlas.blend().evaluate(absFast((ws[k])));
-    active[k] = bs[k] > 0;
-    den += bs[k];
-  }
+  const ChartShares sh = chartShares(atlas, p);
   SparseWeights out;
   for (int k = 0; k < 4; ++k) {
-    if (!active[k]) continue;
+    if (!(sh.b[k] > 0)) continue;
     const int chart = atlas.corner(p.quad, k).vertex;
-    const double wk = bs[k] / den;
-    const int iu = basis.evaluate(ws[k].real(), Nu);
-    const int iv = basis.evaluate(ws[k].imag(), Nv);
+    const double wk = sh.b[k] / sh.sum;
+    const int iu = basis.evaluate(sh.w[k].real(), Nu);
+    const int iv = basis.evaluate(sh.w[k].imag(), Nv);
     for (int a = 0; a <= deg; ++a)
       for (int b = 0; b <= deg; ++b)
         out.emplace_back(chart * m * m + (iu + a) * m + iv + b, wk * Nu[a] * Nv[b]);
@@ -638,27 +645,16 @@ SparseWeights ManifoldSurface::manifoldVertexWeights(const SurfacePoint& p) cons
   const ChartAtlas& atlas = topology_->atlas;
   const int m = topology_->options.grid, deg = topology_->options.degree;
   const BSplineBasis1D basis(deg, m);
-  double bs[4];
-  Complex ws[4];
-  double den = 0;
-  for (int k = 0; k < 4; ++k) {
-    const CornerMap& c = atlas.corner(p.quad, k);
-    const Complex z = c.cornerCoordinate(p.s, p.t);
-    bs[k] = 0;
-    if (abs2(z) >= c.supportRadiusZ * c.supportRadiusZ) continue;
-    ws[k] = c.chartCoordinate(z);
-    bs[k] = atlas.blend().evaluate(absFast((ws[k])));
-    den += bs[k];
-  }
+  const ChartShares sh = chartShares(atlas, p);
   thread_local WeightAccumulator acc;
   acc.reset(static_cast<std::size_t>(topology_->manifold.nVertices()));
   double Nu[kMaxDegree + 1], Nv[kMaxDegree + 1];
   for (int k = 0; k < 4; ++k) {
-    if (!(bs[k] > 0)) continue;
+    if (!(sh.b[k] > 0)) continue;
     const int chart = atlas.corner(p.quad, k).vertex;
-    const double wk = bs[k] / den;
-    const int iu = basis.evaluate(ws[k].real(), Nu);
-    const int iv = basis.evaluate(ws[k].imag(), Nv);
+    const double wk = sh.b[k] / sh.sum;
+    const int iu = basis.evaluate(sh.w[k].real(), Nu);
+    const int iv = basis.evaluate(sh.w[k].imag(), Nv);
     const Eigen::MatrixXd& F = topology_->patchOperator[chart];
     const auto& cols = topology_->patchColumns[chart];
     for (std::size_t c = 0; c < cols.size(); ++c) {
