@@ -9,12 +9,15 @@ extern "C" void openblas_set_num_threads(int) __attribute__((weak));
 #endif
 #include <Eigen/SparseCore>
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cstdint>
 #include <cmath>
+#include <memory>
 #include <numeric>
 #include <sstream>
 #include <tbb/blocked_range.h>
+#include <tbb/enumerable_thread_specific.h>
 #include <tbb/parallel_for.h>
 
 #include "carpus/surface/closest_point.h"
@@ -194,6 +197,28 @@ Sparse umbrella(const PolyhedronTopology& T) {
   return L;
 }
 
+#ifdef CARPUS_HAVE_CHOLMOD
+using LevelSolver = Eigen::CholmodSupernodalLLT<Sparse>;
+#else
+using LevelSolver = Eigen::SimplicialLDLT<Sparse>;
+#endif
+
+// What one level's iterations share: the normal matrix's pattern and the solver's symbolic
+// factorisation (ordering, supernodes). Both depend only on the free DOFs, the columns of each quad's
+// rows and the regulariser's pattern, which stay the same from one iteration to the next unless data
+// move into a quad that had none or a patch gains or loses enough data; solveLevel compares them and
+// builds both again when any differs. Reused, they give the same matrix and the same factor.
+struct SolveCache {
+  int b = 0;
+  std::vector<int> freeIndex;
+  std::vector<std::vector<int>> quadCols;
+  std::vector<int> regOuter, regInner;
+  std::vector<std::int64_t> blockStart;  // the pattern, as in solveLevel
+  std::vector<int> blockRow;
+  std::unique_ptr<LevelSolver> solver;
+  bool analysed = false;
+};
+
 // Weighted, regularised, damped least squares of one level, assembled quad by quad.
 //
 // Each data point r gives the linear map S(p_r) = sum_i a_ri x_i over the free DOFs x_i (points in
@@ -207,7 +232,7 @@ Sparse umbrella(const PolyhedronTopology& T) {
 bool solveLevel(const std::vector<SparseWeights>& rows, const std::vector<SurfacePoint>& feet,
                 const Eigen::MatrixX3d& normals, double tau, const Eigen::VectorXd& w, const Eigen::MatrixX3d& D,
                 const Sparse& reg, double mu, const std::vector<int>& freeIndex, int nFree,
-                Eigen::MatrixX3d& X, const Eigen::MatrixX3d* regRhs = nullptr) {
+                Eigen::MatrixX3d& X, SolveCache& cache, const Eigen::MatrixX3d* regRhs = nullptr) {
   const bool coupled = tau < 1.0;
   const int b = coupled ? 3 : 1;  // scalar unknowns per free DOF
   const Eigen::Index dim = static_cast<Eigen::Index>(b) * nFree;
@@ -224,58 +249,103 @@ bool solveLevel(const std::vector<SparseWeights>& rows, const std::vector<Surfac
     for (Eigen::Index r = 0; r < n; ++r)
       if (w[r] > 0) order[fill[feet[r].quad]++] = static_cast<int>(r);
   }
+  // A quad's contribution, K = quadCols[q].size() (empty for a quad without rows): the lower triangles
+  // of the K x K matrices C[p] = sum_r a_r a_r^T M_r(c, c') for the metric entries p = (c, c'), c <= c'
+  // (one, the Gram matrix, when x, y and z decouple), and the right-hand side sum_r a_r (M_r t_r)^T (K x 3).
   struct Block {
-    Eigen::MatrixXd G;    // (b K) x (b K), K = quadCols[q].size(); empty for a quad without rows
-    Eigen::MatrixXd rhs;  // (b K) x (coupled ? 1 : 3)
+    std::array<Eigen::MatrixXd, 6> C;
+    Eigen::MatrixXd rhs;
   };
+  // The metric entry (c, c') of M_r = tau I + (1 - tau) n_r n_r^T, in the order of Block::C.
+  static constexpr int kPairRow[6] = {0, 1, 2, 1, 2, 2}, kPairCol[6] = {0, 1, 2, 0, 0, 1};
+  static constexpr int kPairOf[3][3] = {{0, 3, 4}, {3, 1, 5}, {4, 5, 2}};
   std::vector<Block> blocks(static_cast<std::size_t>(nQuads));
   // The free columns of each quad's rows (sorted), then the pattern of the normal matrix in blocks
   // of b x b: block column j holds the block rows sharing a quad or a regulariser entry with j.
   std::vector<std::vector<int>> quadCols(static_cast<std::size_t>(nQuads));
-  tbb::parallel_for(0, nQuads, [&](int q) {
-    std::vector<int>& c = quadCols[q];
-    for (int k = start[q]; k < start[q + 1]; ++k)
-      for (const auto& [i, a] : rows[order[k]])
-        if (freeIndex[i] >= 0) c.push_back(freeIndex[i]);
-    std::sort(c.begin(), c.end());
-    c.erase(std::unique(c.begin(), c.end()), c.end());
-  });
-  // Column j's block rows: the union of quadCols[q] over the quads q with j among their columns, the
-  // regulariser's entries and the diagonal (always: damping), from j down: the matrix is symmetric
-  // and the solvers read its lower triangle only, so only that is assembled. A stamp per row index
-  // keeps each row once, so only the distinct rows are sorted (a concatenation holds each about as
-  // often as the quads around it).
-  std::vector<std::vector<int>> colQuads(static_cast<std::size_t>(nFree));
-  for (int q = 0; q < nQuads; ++q)
-    for (int j : quadCols[q]) colQuads[j].push_back(q);
-  std::vector<std::vector<int>> colRows(static_cast<std::size_t>(nFree));
-  for (int k = 0; k < reg.outerSize(); ++k)
-    for (Sparse::InnerIterator it(reg, k); it; ++it)
-      if (freeIndex[it.row()] >= 0 && freeIndex[it.col()] >= 0)
-        colRows[freeIndex[it.col()]].push_back(freeIndex[it.row()]);
-  tbb::parallel_for(tbb::blocked_range<int>(0, nFree, 256), [&](const tbb::blocked_range<int>& range) {
-    std::vector<int> stamp(static_cast<std::size_t>(nFree), -1), u;
-    for (int j = range.begin(); j < range.end(); ++j) {
-      u.clear();
-      auto add = [&](int i) {
-        if (i < j || stamp[i] == j) return;
-        stamp[i] = j;
-        u.push_back(i);
-      };
-      add(j);
-      for (int i : colRows[j]) add(i);
-      for (int q : colQuads[j])
-        for (int i : quadCols[q]) add(i);
-      std::sort(u.begin(), u.end());
-      colRows[j].assign(u.begin(), u.end());
+  // A stamp per column keeps each once, so only the distinct columns are sorted (the rows of a quad
+  // share most of theirs). One stamp array per thread: a quad's number marks its own columns.
+  tbb::enumerable_thread_specific<std::vector<int>> stamps([&] { return std::vector<int>(static_cast<std::size_t>(nFree), -1); });
+  tbb::parallel_for(tbb::blocked_range<int>(0, nQuads, 16), [&](const tbb::blocked_range<int>& range) {
+    std::vector<int>& stamp = stamps.local();
+    for (int q = range.begin(); q < range.end(); ++q) {
+      std::vector<int>& c = quadCols[q];
+      for (int k = start[q]; k < start[q + 1]; ++k)
+        for (const auto& [i, a] : rows[order[k]]) {
+          const int f = freeIndex[i];
+          if (f < 0 || stamp[f] == q) continue;
+          stamp[f] = q;
+          c.push_back(f);
+        }
+      std::sort(c.begin(), c.end());
     }
   });
-  std::vector<std::vector<int>>().swap(colQuads);
-  std::vector<std::int64_t> blockStart(static_cast<std::size_t>(nFree) + 1, 0);
-  for (int j = 0; j < nFree; ++j) blockStart[j + 1] = blockStart[j] + static_cast<std::int64_t>(colRows[j].size());
-  std::vector<int> blockRow(static_cast<std::size_t>(blockStart[nFree]));
-  for (int j = 0; j < nFree; ++j) std::copy(colRows[j].begin(), colRows[j].end(), blockRow.begin() + blockStart[j]);
-  std::vector<std::vector<int>>().swap(colRows);
+  const bool regCompressed = reg.isCompressed();
+  auto sameReg = [&] {
+    return regCompressed && cache.regOuter.size() == static_cast<std::size_t>(reg.outerSize()) + 1 &&
+           cache.regInner.size() == static_cast<std::size_t>(reg.nonZeros()) &&
+           std::equal(cache.regOuter.begin(), cache.regOuter.end(), reg.outerIndexPtr()) &&
+           std::equal(cache.regInner.begin(), cache.regInner.end(), reg.innerIndexPtr());
+  };
+  const bool reuse = cache.analysed && cache.b == b && cache.freeIndex == freeIndex && cache.quadCols == quadCols &&
+                     sameReg();
+  if (!reuse) {
+    cache.analysed = false;
+    cache.b = b;
+    cache.freeIndex = freeIndex;
+    cache.quadCols = quadCols;
+    if (regCompressed) {
+      cache.regOuter.assign(reg.outerIndexPtr(), reg.outerIndexPtr() + reg.outerSize() + 1);
+      cache.regInner.assign(reg.innerIndexPtr(), reg.innerIndexPtr() + reg.nonZeros());
+    } else {
+      cache.regOuter.clear();
+      cache.regInner.clear();
+    }
+    // Column j's block rows: the union of quadCols[q] over the quads q with j among their columns, the
+    // regulariser's entries and the diagonal (always: damping), from j down: the matrix is symmetric
+    // and the solvers read its lower triangle only, so only that is assembled. A stamp per row index
+    // keeps each row once, so only the distinct rows are sorted (a concatenation holds each about as
+    // often as the quads around it).
+    std::vector<std::vector<int>> colQuads(static_cast<std::size_t>(nFree));
+    for (int q = 0; q < nQuads; ++q)
+      for (int j : quadCols[q]) colQuads[j].push_back(q);
+    std::vector<std::vector<int>> colRows(static_cast<std::size_t>(nFree));
+    for (int k = 0; k < reg.outerSize(); ++k)
+      for (Sparse::InnerIterator it(reg, k); it; ++it)
+        if (freeIndex[it.row()] >= 0 && freeIndex[it.col()] >= 0)
+          colRows[freeIndex[it.col()]].push_back(freeIndex[it.row()]);
+    // Stamps per thread again (not the quads' arrays: a quad's number there could equal a column's here).
+    tbb::enumerable_thread_specific<std::vector<int>> rowStamps(
+        [&] { return std::vector<int>(static_cast<std::size_t>(nFree), -1); });
+    tbb::parallel_for(tbb::blocked_range<int>(0, nFree, 256), [&](const tbb::blocked_range<int>& range) {
+      std::vector<int>& stamp = rowStamps.local();
+      std::vector<int> u;
+      for (int j = range.begin(); j < range.end(); ++j) {
+        u.clear();
+        auto add = [&](int i) {
+          if (i < j || stamp[i] == j) return;
+          stamp[i] = j;
+          u.push_back(i);
+        };
+        add(j);
+        for (int i : colRows[j]) add(i);
+        for (int q : colQuads[j])
+          for (int i : quadCols[q]) add(i);
+        std::sort(u.begin(), u.end());
+        colRows[j].assign(u.begin(), u.end());
+      }
+    });
+    std::vector<std::vector<int>>().swap(colQuads);
+    std::vector<std::int64_t>& blockStart = cache.blockStart;
+    blockStart.assign(static_cast<std::size_t>(nFree) + 1, 0);
+    for (int j = 0; j < nFree; ++j) blockStart[j + 1] = blockStart[j] + static_cast<std::int64_t>(colRows[j].size());
+    std::vector<int>& blockRow = cache.blockRow;
+    blockRow.resize(static_cast<std::size_t>(blockStart[nFree]));
+    for (int j = 0; j < nFree; ++j) std::copy(colRows[j].begin(), colRows[j].end(), blockRow.begin() + blockStart[j]);
+    std::vector<std::vector<int>>().swap(colRows);
+  }
+  const std::vector<std::int64_t>& blockStart = cache.blockStart;
+  const std::vector<int>& blockRow = cache.blockRow;
   const int bb = b * b;
   std::vector<double> vals(static_cast<std::size_t>(blockStart[nFree]) * bb, 0.0);  // column-major b x b blocks
   auto blockPosition = [&](int i, int j) {
@@ -306,31 +376,39 @@ bool solveLevel(const std::vector<SparseWeights>& rows, const std::vector<Surfac
       }
       T.row(k) = sw * target;
     }
+    // Only the lower triangles are formed (the scatter reads blocks (i, j) with i >= j), with
+    // symmetric rank updates where the weights are positive.
     if (!coupled) {
-      B.G.noalias() = A.transpose() * A;
+      B.C[0].setZero(K, K);
+      B.C[0].selfadjointView<Eigen::Lower>().rankUpdate(A.transpose());
       B.rhs.noalias() = A.transpose() * T;
       return;
     }
-    // Point-to-plane part: rows (a_r kron n_r) sqrt(1 - tau), targets n_r . d_r sqrt(1 - tau).
-    const double sp = std::sqrt(1.0 - tau);
-    Eigen::MatrixXd P(m, 3 * K);
-    Eigen::VectorXd t(m);
-    for (int k = 0; k < m; ++k) {
-      const Eigen::RowVector3d nr = normals.row(order[r0 + k]);
-      for (int j = 0; j < K; ++j) P.block<1, 3>(k, 3 * j) = (sp * A(k, j)) * nr;
-      t[k] = sp * nr.dot(T.row(k));
-    }
-    B.G.noalias() = P.transpose() * P;
-    B.rhs.noalias() = P.transpose() * t;
-    if (tau > 0) {
-      const Eigen::MatrixXd AA = tau * (A.transpose() * A);
-      const Eigen::MatrixX3d AT = tau * (A.transpose() * T);
-      for (int i = 0; i < K; ++i) {
-        for (int j = 0; j < K; ++j)
-          for (int c = 0; c < 3; ++c) B.G(3 * i + c, 3 * j + c) += AA(i, j);
-        for (int c = 0; c < 3; ++c) B.rhs(3 * i + c, 0) += AT(i, c);
+    // Point-to-plane: M_r = tau I + (1 - tau) n_r n_r^T weights each residual.
+    Eigen::MatrixX3d MT(m, 3);
+    Eigen::MatrixXd scaled(m, K);
+    for (int p = 0; p < 6; ++p) {
+      const int c = kPairRow[p], cc = kPairCol[p];
+      B.C[p].setZero(K, K);
+      if (c == cc) {  // tau + (1 - tau) n_c^2 > 0: a rank update with sqrt-scaled rows
+        for (int k = 0; k < m; ++k) {
+          const double nc = normals(order[r0 + k], c);
+          scaled.row(k) = std::sqrt(tau + (1 - tau) * nc * nc) * A.row(k);
+        }
+        B.C[p].selfadjointView<Eigen::Lower>().rankUpdate(scaled.transpose());
+      } else {
+        for (int k = 0; k < m; ++k) {
+          const Eigen::Index r = order[r0 + k];
+          scaled.row(k) = ((1 - tau) * normals(r, c) * normals(r, cc)) * A.row(k);
+        }
+        B.C[p].triangularView<Eigen::Lower>() = A.transpose() * scaled;
       }
     }
+    for (int k = 0; k < m; ++k) {
+      const Eigen::RowVector3d nr = normals.row(order[r0 + k]);
+      MT.row(k) = tau * T.row(k) + ((1 - tau) * nr.dot(T.row(k))) * nr;
+    }
+    B.rhs.noalias() = A.transpose() * MT;
   };
   Eigen::MatrixXd rhs = Eigen::MatrixXd::Zero(dim, coupled ? 1 : 3);
   // Blocks are built in parallel and scattered in chunks, so memory stays bounded.
@@ -343,20 +421,28 @@ bool solveLevel(const std::vector<SparseWeights>& rows, const std::vector<Surfac
       const std::vector<int>& cols = quadCols[q];
       const int K = static_cast<int>(cols.size());
       if (K == 0) continue;
-      for (int il = 0; il < K; ++il)
-        for (int ci = 0; ci < b; ++ci) rhs.row(b * cols[il] + ci) += B.rhs.row(b * il + ci);
+      for (int il = 0; il < K; ++il) {
+        if (coupled)
+          for (int c = 0; c < 3; ++c) rhs(3 * cols[il] + c, 0) += B.rhs(il, c);
+        else
+          rhs.row(cols[il]) += B.rhs.row(il);
+      }
       for (int jl = 0; jl < K; ++jl) {
         const int j = cols[jl];
         std::int64_t p = blockStart[j];
         for (int il = jl; il < K; ++il) {  // cols is sorted: rows from j down
           while (blockRow[p] < cols[il]) ++p;  // both sorted: a merge walk
           double* v = &vals[static_cast<std::size_t>(p) * bb];
-          for (int c = 0; c < b; ++c)
-            for (int r = 0; r < b; ++r) v[c * b + r] += B.G(b * il + r, b * jl + c);
+          if (!coupled) {
+            v[0] += B.C[0](il, jl);
+            continue;
+          }
+          // Block (i, j) of the scalar matrix: entry (r, c) is C[(r, c)](il, jl) (M is symmetric).
+          for (int c = 0; c < 3; ++c)
+            for (int r = 0; r < 3; ++r) v[c * 3 + r] += B.C[kPairOf[r][c]](il, jl);
         }
       }
-      B.G.resize(0, 0);
-      B.rhs.resize(0, 0);
+      B = Block{};
     }
   }
   // Regulariser over all DOFs restricted to the free ones (the same for x, y and z): fixed DOFs
@@ -423,11 +509,14 @@ bool solveLevel(const std::vector<SparseWeights>& rows, const std::vector<Surfac
     return true;
   }();
   (void)blasSingleThreaded;
-  Eigen::CholmodSupernodalLLT<Sparse> solver;
-#else
-  Eigen::SimplicialLDLT<Sparse> solver;
 #endif
-  solver.compute(N);
+  if (!cache.solver) cache.solver = std::make_unique<LevelSolver>();
+  LevelSolver& solver = *cache.solver;
+  if (!cache.analysed) {
+    solver.analyzePattern(N);
+    cache.analysed = solver.info() == Eigen::Success;
+  }
+  if (cache.analysed) solver.factorize(N);
   if (solver.info() != Eigen::Success) return false;
   const Eigen::MatrixXd x = solver.solve(rhs);
   if (solver.info() != Eigen::Success || !x.allFinite()) return false;
@@ -986,6 +1075,7 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
     int it = 0;
     bool converged = false;
     int patchesFitted = 0;
+    SolveCache solveCache;  // the pattern and symbolic factorisation, shared by the level's iterations
     for (it = 1; it <= o.maxIterations; ++it) {
       const ManifoldSurface before = S;  // the step is undone if it makes the fit worse
       const Projection projectionBefore = P;
@@ -1081,7 +1171,7 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
         const double tau = o.scheme == Scheme::Robust && level <= 2 ? o.tangentWeight : 1.0;
         const Sparse& reg = level <= 2 ? polyReg : patchReg;
         if (nFree == 0 || !solveLevel(rows, *feet, *normals, tau, *weights, *target, reg, mu, freeIndex, nFree, X,
-                                      level <= 2 && shapePrior ? &regTarget : nullptr)) {
+                                      solveCache, level <= 2 && shapePrior ? &regTarget : nullptr)) {
           res.status = Status::NumericalIssue;
           res.message = "level " + std::to_string(level) + ": the least-squares system could not be solved";
           break;
