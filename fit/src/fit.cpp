@@ -1036,9 +1036,11 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
     // The polyhedron levels have few unknowns: a spatially even subsample of the data fits them as
     // well as all of it, at a fraction of the cost; level 3 and every report use all points.
     const int nVertices = level == 1 ? S.topology().generator.nVertices() : S.topology().manifold.nVertices();
+    // (No copy when the subsample would be all points: the level then starts from the global
+    // projection of D that the previous level ended with.)
     Eigen::MatrixX3d subsample;
-    if (level <= 2 && o.samplesPerVertex > 0)
-      subsample = evenSubsample(D, static_cast<Eigen::Index>(o.samplesPerVertex) * nVertices);
+    const Eigen::Index subsampleSize = static_cast<Eigen::Index>(o.samplesPerVertex) * nVertices;
+    if (level <= 2 && o.samplesPerVertex > 0 && D.rows() > subsampleSize) subsample = evenSubsample(D, subsampleSize);
     const Eigen::MatrixX3d& Dl = subsample.rows() > 0 ? subsample : D;
     const Eigen::Index n = Dl.rows();
     if (!(globalOnD && &Dl == &D)) P = project(S, Dl, nullptr, o.threads);
