@@ -40,13 +40,17 @@ struct Projection {
   Eigen::MatrixX3d normals;
 };
 
+// The data's closest points on S: global (cold) without seeds; with seeds either local refinements
+// (no index) or, `certified`, global answers warm-started from them.
 Projection project(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const std::vector<SurfacePoint>* seeds,
-                   int threads) {
+                   int threads, bool certified = false) {
   SurfaceQueryOptions qo;
   qo.resolution = 3;
-  qo.buildIndex = seeds == nullptr;
+  qo.buildIndex = seeds == nullptr || certified;
   const SurfaceQuery Q(S, qo);
-  const std::vector<ClosestPoint> cp = seeds ? Q.closestPointsFrom(D, *seeds, threads) : Q.closestPoints(D, threads);
+  const std::vector<ClosestPoint> cp = !seeds    ? Q.closestPoints(D, threads)
+                                       : certified ? Q.closestPointsSeeded(D, *seeds, threads)
+                                                   : Q.closestPointsFrom(D, *seeds, threads);
   Projection P;
   const Eigen::Index n = D.rows();
   P.feet.resize(n);
@@ -1207,8 +1211,15 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
       }
     }
     if (res.status == Status::NumericalIssue) break;
-    // A global projection at the end of each level (warm starts may miss a jump to another sheet).
-    P = project(S, D, nullptr, o.threads);
+    // A global projection at the end of each level (warm starts may miss a jump to another sheet),
+    // warm-started from the last iteration's feet where the level fitted all of D (the same global
+    // answers, or closer; 35 -> 21 ms for a 20k-point capitate).
+    if (&Dl == &D && P.feet.size() == static_cast<std::size_t>(D.rows())) {
+      const std::vector<SurfacePoint> lastFeet = P.feet;
+      P = project(S, D, &lastFeet, o.threads, true);
+    } else {
+      P = project(S, D, nullptr, o.threads);
+    }
     globalOnD = true;
     report(level, std::min(it, o.maxIterations), secondsSince(tl), P);
     res.levels.back().patchesFitted = patchesFitted;

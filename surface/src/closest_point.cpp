@@ -897,6 +897,34 @@ std::vector<ClosestPoint> SurfaceQuery::closestPointsFrom(const Eigen::Ref<const
   return out;
 }
 
+std::vector<ClosestPoint> SurfaceQuery::closestPointsSeeded(const Eigen::Ref<const Eigen::MatrixX3d>& X,
+                                                            const std::vector<SurfacePoint>& seeds, int threads) const {
+  if (seeds.size() != static_cast<std::size_t>(X.rows()))
+    CARPUS_THROW_INPUT("closest point: ", seeds.size(), " seeds for ", X.rows(), " points");
+  for (Eigen::Index i = 0; i < X.rows(); ++i) checkFinite(X.row(i).transpose(), i);
+  for (std::size_t i = 0; i < seeds.size(); ++i)
+    if (seeds[i].valid() && seeds[i].quad >= impl_->surface.nQuads())
+      CARPUS_THROW_INPUT("closest point: seed ", i, " names quad ", seeds[i].quad, " of a surface with ",
+                         impl_->surface.nQuads());
+  requireIndex(impl_->scene);
+  const int n = static_cast<int>(X.rows());
+  std::vector<ClosestPoint> out(n);
+  runParallel(threads, n, [&](int begin, int end) {
+    std::vector<Candidate> cands;
+    cands.reserve(64);
+    for (int i = begin; i < end; ++i) {
+      const Eigen::Vector3d x = X.row(i).transpose();
+      if (!seeds[i].valid()) {
+        out[i] = impl_->query(x, std::numeric_limits<double>::infinity(), cands);
+        continue;
+      }
+      const Refined warm = impl_->refine(x, seeds[i]);
+      out[i] = impl_->query(x, std::sqrt(warm.distance2), cands, &warm);
+    }
+  });
+  return out;
+}
+
 bool SurfaceQuery::mayBeWithin(const Eigen::Vector3d& x, double distance) const {
   checkFinite(x, 0);
   requireIndex(impl_->scene);

@@ -177,6 +177,51 @@ TEST(ClosestPoint, SeededQueriesMatchBruteForceFromNearAndFarSeeds) {
   }
 }
 
+// The batch of certified seeded queries (the fit's end-of-level projections, seeded by the last
+// iteration's feet): the exhaustive answer from near, far and missing seeds, the same on 1 and 2
+// threads, and bad seeds named.
+TEST(ClosestPoint, BatchSeededQueriesMatchBruteForceOnAnyThreadCount) {
+  const ManifoldSurface S = makeSurface(genus2Mesh());
+  const SurfaceQuery Q(S);
+  const BruteForce brute(Q, 12);
+  std::mt19937 rng(17);
+  std::uniform_real_distribution<double> u(-3, 3);
+  std::normal_distribution<double> g(0, 1);
+  const int n = 2000;
+  const auto sites = randomPoints(S.nQuads(), n, 21);
+  Eigen::MatrixX3d X(n, 3);
+  std::vector<SurfacePoint> seeds(n);
+  for (int i = 0; i < n; ++i) {
+    const Eigen::Vector3d x = S.position(sites[i]) + u(rng) * S.normal(sites[i]);
+    X.row(i) = x.transpose();
+    if (i % 10 == 3) continue;  // no seed: the cold query
+    seeds[i] = i % 10 == 7 ? sites[(i * 7919 + 17) % n]  // an unrelated quad
+                           : Q.closestPoint(x + 0.3 * Eigen::Vector3d(g(rng), g(rng), g(rng)).normalized()).foot;
+  }
+  const auto a = Q.closestPointsSeeded(X, seeds, 1), b = Q.closestPointsSeeded(X, seeds, 2);
+  double worst = 0;
+  for (int i = 0; i < n; ++i) {
+    const ClosestPoint ref = brute(X.row(i).transpose(), 1.0);
+    ASSERT_LE(a[i].distance, ref.distance + 1e-9) << "point " << i;
+    worst = std::max(worst, std::abs(a[i].distance - ref.distance));
+    ASSERT_EQ(a[i].distance, b[i].distance) << "point " << i;
+    ASSERT_EQ(a[i].foot.quad, b[i].foot.quad) << "point " << i;
+    ASSERT_EQ(a[i].foot.s, b[i].foot.s) << "point " << i;
+    ASSERT_EQ(a[i].foot.t, b[i].foot.t) << "point " << i;
+  }
+  EXPECT_LT(worst, 1e-9);
+
+  EXPECT_THAT([&] { Q.closestPointsSeeded(X, std::vector<SurfacePoint>(n - 1)); },
+              testing::ThrowsMessage<InvalidInput>(HasSubstr("1999 seeds for 2000 points")));
+  std::vector<SurfacePoint> bad = seeds;
+  bad[42] = SurfacePoint{S.nQuads() + 5, 0.5, 0.5};
+  EXPECT_THAT([&] { Q.closestPointsSeeded(X, bad); }, testing::ThrowsMessage<InvalidInput>(HasSubstr("seed 42 names quad")));
+  Eigen::MatrixX3d Y = X;
+  Y(11, 1) = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_THAT([&] { Q.closestPointsSeeded(Y, seeds); },
+              testing::ThrowsMessage<InvalidInput>(HasSubstr("query point 11 has a non-finite coordinate")));
+}
+
 TEST(ClosestPoint, CentreOfANearSphereAndFarPoints) {
   const ManifoldSurface S = makeSurface(cubeMesh(), 2);
   const SurfaceQuery Q(S);

@@ -85,9 +85,14 @@ class SurfaceQuery {
   /// (0 = all cores). Results are identical for any thread count. Throws InvalidInput naming the
   /// first non-finite row.
   std::vector<ClosestPoint> closestPoints(const Eigen::Ref<const Eigen::MatrixX3d>& X, int threads = 0) const;
-  /// Batch warm start: row i refined from seeds[i].
+  /// Batch warm start: row i refined from seeds[i] (local: no BVH query, no certificate).
   std::vector<ClosestPoint> closestPointsFrom(const Eigen::Ref<const Eigen::MatrixX3d>& X,
                                               const std::vector<SurfacePoint>& seeds, int threads = 0) const;
+  /// Batch certified warm start: row i is closestPointSeeded(X.row(i), seeds[i]), the global answer
+  /// (closestPoints' or closer); a seed that is not valid() (e.g. quad -1) gives closestPoint's. Identical for any
+  /// thread count. Throws InvalidInput naming the first non-finite row or out-of-range seed.
+  std::vector<ClosestPoint> closestPointsSeeded(const Eigen::Ref<const Eigen::MatrixX3d>& X,
+                                                const std::vector<SurfacePoint>& seeds, int threads = 0) const;
 
   /// First intersection of the ray origin + t d, t in [tMin, tMax], with the smooth surface
   /// (Embree hit on the tessellation refined by Newton). d need not be unit.
