@@ -1,7 +1,8 @@
 // Smooth closest point vs the raw Embree mesh query, on the same surface and the same query set,
 // in one process: (a) raw Embree closest point on the float tessellation (unbounded radius),
 // (b) carpus smooth closest point, cold start (batch API: Morton order, finite radius from the
-// previous answer), (c) carpus warm start from previous foot points, (d) accuracy of (b) and (c)
+// previous answer), (c) carpus warm start from previous foot points (local), (c') the same seeds with
+// the global certificate (closestPointsSeeded), (d) accuracy of (b), (c) and (c')
 // against a double-precision exhaustive reference (dense (quad, s, t) grid + Newton) on a subset.
 // Queries: random points within +-2 mm of the surface, in random order (the batch API sorts them
 // spatially itself); 1,000,000 or CARPUS_BENCH_QUERIES. Each run processes the whole set once (real
@@ -103,6 +104,21 @@ void BM_SmoothClosestPointWarm(benchmark::State& state) {
   countIterations(state, r);
 }
 
+// (c') The warm start with the global certificate (closestPointsSeeded: the seed's region first,
+// then the same candidate search as the cold query, bounded by the refined seed's distance).
+void BM_SmoothClosestPointWarmCertified(benchmark::State& state) {
+  Setup& s = setup(static_cast<int>(state.range(0)));
+  const int threads = static_cast<int>(state.range(1));
+  std::vector<ClosestPoint> r;
+  for (auto _ : state) {
+    r = s.query->closestPointsSeeded(s.Xmoved, s.seeds, threads);
+    benchmark::DoNotOptimize(r.data());
+  }
+  state.SetItemsProcessed(state.iterations() * s.X.rows());
+  state.counters["threads"] = threads;
+  countIterations(state, r);
+}
+
 // Building the index (tessellation, error bounds, Embree BVH) of the 512-quad surface.
 void BM_BuildIndex(benchmark::State& state) {
   Setup& s = setup(4);
@@ -122,10 +138,12 @@ void BM_AccuracyAgainstExhaustive(benchmark::State& state) {
       for (int j = 0; j <= grid; ++j) sites.push_back({q, double(i) / grid, double(j) / grid});
   Eigen::MatrixX3d P(static_cast<Eigen::Index>(sites.size()), 3);
   for (std::size_t k = 0; k < sites.size(); ++k) P.row(static_cast<Eigen::Index>(k)) = S.position(sites[k]).transpose();
-  double worstCold = 0, worstWarm = 0;
+  double worstCold = 0, worstWarm = 0, worstCertified = 0;
   for (auto _ : state) {
     const auto cold = s.query->closestPoints(s.X.topRows(n), 1);
-    const auto warm = s.query->closestPointsFrom(s.Xmoved.topRows(n), std::vector<SurfacePoint>(s.seeds.begin(), s.seeds.begin() + n), 1);
+    const std::vector<SurfacePoint> seeds(s.seeds.begin(), s.seeds.begin() + n);
+    const auto warm = s.query->closestPointsFrom(s.Xmoved.topRows(n), seeds, 1);
+    const auto certified = s.query->closestPointsSeeded(s.Xmoved.topRows(n), seeds, 1);
     for (int i = 0; i < n; ++i) {
       for (int pass = 0; pass < 2; ++pass) {
         const Eigen::Vector3d x = (pass == 0 ? s.X : s.Xmoved).row(i).transpose();
@@ -142,12 +160,16 @@ void BM_AccuracyAgainstExhaustive(benchmark::State& state) {
           if (k >= 0) ref = std::min(ref, s.query->closestPointFrom(x, sites[k]).distance);
         if (pass == 0 && std::abs(cold[i].distance - ref) > 1e-6) std::fprintf(stderr, "cold %d: %.9g vs ref %.9g\n", i, cold[i].distance, ref);
         if (pass == 0) worstCold = std::max(worstCold, std::abs(cold[i].distance - ref));
-        else worstWarm = std::max(worstWarm, std::abs(warm[i].distance - ref));
+        else {
+          worstWarm = std::max(worstWarm, std::abs(warm[i].distance - ref));
+          worstCertified = std::max(worstCertified, std::abs(certified[i].distance - ref));
+        }
       }
     }
   }
   state.counters["max_err_cold_mm"] = worstCold;
   state.counters["max_err_warm_mm"] = worstWarm;
+  state.counters["max_err_warm_certified_mm"] = worstCertified;
 }
 
 }  // namespace
@@ -155,6 +177,7 @@ void BM_AccuracyAgainstExhaustive(benchmark::State& state) {
 BENCHMARK(BM_EmbreeMeshClosestPoint)->Arg(2)->Arg(4)->Arg(8)->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
 BENCHMARK(BM_SmoothClosestPointCold)->Args({2, 1})->Args({4, 1})->Args({8, 1})->Args({4, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
 BENCHMARK(BM_SmoothClosestPointWarm)->Args({4, 1})->Args({4, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
+BENCHMARK(BM_SmoothClosestPointWarmCertified)->Args({4, 1})->Args({4, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
 BENCHMARK(BM_BuildIndex)->Arg(3)->Arg(4)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_AccuracyAgainstExhaustive)->Arg(4)->Unit(benchmark::kMillisecond)->Iterations(1);
 BENCHMARK_MAIN();
