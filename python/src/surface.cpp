@@ -862,7 +862,7 @@ void bindSurface(py::module_& m) {
           "(quad, s, t), no BVH query; the global answer when the seed is near it.")
       .def(
           "closest_points",
-          [](const SurfaceQuery& Q, const py::object& points, int threads, const py::object& seeds) {
+          [](const SurfaceQuery& Q, const py::object& points, int threads, const py::object& seeds, bool certified) {
             const Eigen::MatrixX3d X = pointsArg(points, "points");
             std::vector<SurfacePoint> seedPoints;
             const bool warm = !seeds.is_none();
@@ -874,19 +874,23 @@ void bindSurface(py::module_& m) {
             std::vector<ClosestPoint> r;
             {
               py::gil_scoped_release release;
-              r = warm ? Q.closestPointsFrom(X, seedPoints, threads) : Q.closestPoints(X, threads);
+              r = !warm      ? Q.closestPoints(X, threads)
+                  : certified ? Q.closestPointsSeeded(X, seedPoints, threads)
+                              : Q.closestPointsFrom(X, seedPoints, threads);
             }
             return closestArrays(r);
           },
           py::arg("points"), py::kw_only(), py::arg("threads") = 0, py::arg("seeds") = py::none(),
-          "closest_points(points, *, threads=0, seeds=None) -> dict of numpy arrays for the rows of `points` "
+          py::arg("certified") = false,
+          "closest_points(points, *, threads=0, seeds=None, certified=False) -> dict of numpy arrays for the rows of `points` "
           "((n, 3), mm):\n"
           "  distance (n,) mm, signed_distance (n,) mm, quad (n,) int32, s (n,), t (n,), position (n, 3) mm,\n"
           "  normal (n, 3), status (n,) int8 (carpus.Status codes, 0 = Success), iterations (n,) int32,\n"
           "  candidates (n,) int32, on_boundary (n,) bool.\n"
           "Parallel over `threads` (0 = all cores), identical results for any thread count; the GIL is "
-          "released. seeds=(quads, s, t) warm-starts row i from seed i (local refinement). Raises InvalidInput "
-          "naming the first non-finite row.")
+          "released. seeds=(quads, s, t) warm-starts row i from seed i: a local refinement, or with certified=True "
+          "the global answer searched from the seed's (the cold query's or closer; without seeds every query "
+          "is global). Raises InvalidInput naming the first non-finite row.")
       .def(
           "intersect",
           [](const SurfaceQuery& Q, const py::object& origin, const py::object& direction, double tMin, double tMax) {

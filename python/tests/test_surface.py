@@ -206,6 +206,23 @@ def test_closest_points_recover_normal_offsets(cube_surface, cube_query):
     assert np.abs(warm["distance"] - r["distance"]).max() <= 1e-12
 
 
+def test_certified_warm_start_is_global_from_any_seed(genus2_surface):
+    # Every seed in one quad, most of them far from their point's foot: the certified warm start
+    # gives the cold (global) answers, on any thread count.
+    S = genus2_surface
+    Q = carpus.SurfaceQuery(S)
+    q, s, t = random_surface_points(S, 300, 12)
+    d = np.random.default_rng(4).uniform(-1.0, 1.0, len(q))
+    X = S.positions(q, s, t) + d[:, None] * S.normals(q, s, t)
+    cold = Q.closest_points(X)
+    seeds = (np.zeros(len(q), dtype=np.int64), np.full(len(q), 0.5), np.full(len(q), 0.5))
+    certified = Q.closest_points(X, seeds=seeds, certified=True, threads=1)
+    assert np.abs(certified["distance"] - cold["distance"]).max() <= 1e-9
+    assert np.all(certified["distance"] <= cold["distance"] + 1e-12)
+    again = Q.closest_points(X, seeds=seeds, certified=True, threads=2)
+    assert np.array_equal(again["distance"], certified["distance"])
+
+
 def test_closest_points_genus2_distance_map(genus2_surface):
     S = genus2_surface
     Q = carpus.SurfaceQuery(S, resolution=4)
