@@ -1215,8 +1215,7 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
     // warm-started from the last iteration's feet where the level fitted all of D (the same global
     // answers, or closer; 35 -> 21 ms for a 20k-point capitate).
     if (&Dl == &D && P.feet.size() == static_cast<std::size_t>(D.rows())) {
-      const std::vector<SurfacePoint> lastFeet = P.feet;
-      P = project(S, D, &lastFeet, o.threads, true);
+      P = project(S, D, &P.feet, o.threads, true);
     } else {
       P = project(S, D, nullptr, o.threads);
     }

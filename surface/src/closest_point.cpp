@@ -763,6 +763,13 @@ void checkFinite(const Eigen::Vector3d& x, Eigen::Index row) {
     CARPUS_THROW_INPUT("closest point: query point ", row, " has a non-finite coordinate (", x[0], ", ", x[1],
                        ", ", x[2], ")");
 }
+
+// A batch with one seed per row: the counts agree and every row is finite (named otherwise).
+void checkSeededBatch(const Eigen::Ref<const Eigen::MatrixX3d>& X, const std::vector<SurfacePoint>& seeds) {
+  if (seeds.size() != static_cast<std::size_t>(X.rows()))
+    CARPUS_THROW_INPUT("closest point: ", seeds.size(), " seeds for ", X.rows(), " points");
+  for (Eigen::Index i = 0; i < X.rows(); ++i) checkFinite(X.row(i).transpose(), i);
+}
 }  // namespace
 
 namespace {
@@ -886,9 +893,7 @@ std::vector<ClosestPoint> SurfaceQuery::closestPoints(const Eigen::Ref<const Eig
 
 std::vector<ClosestPoint> SurfaceQuery::closestPointsFrom(const Eigen::Ref<const Eigen::MatrixX3d>& X,
                                                           const std::vector<SurfacePoint>& seeds, int threads) const {
-  if (seeds.size() != static_cast<std::size_t>(X.rows()))
-    CARPUS_THROW_INPUT("closest point: ", seeds.size(), " seeds for ", X.rows(), " points");
-  for (Eigen::Index i = 0; i < X.rows(); ++i) checkFinite(X.row(i).transpose(), i);
+  checkSeededBatch(X, seeds);
   const int n = static_cast<int>(X.rows());
   std::vector<ClosestPoint> out(n);
   runParallel(threads, n, [&](int begin, int end) {
@@ -899,9 +904,7 @@ std::vector<ClosestPoint> SurfaceQuery::closestPointsFrom(const Eigen::Ref<const
 
 std::vector<ClosestPoint> SurfaceQuery::closestPointsSeeded(const Eigen::Ref<const Eigen::MatrixX3d>& X,
                                                             const std::vector<SurfacePoint>& seeds, int threads) const {
-  if (seeds.size() != static_cast<std::size_t>(X.rows()))
-    CARPUS_THROW_INPUT("closest point: ", seeds.size(), " seeds for ", X.rows(), " points");
-  for (Eigen::Index i = 0; i < X.rows(); ++i) checkFinite(X.row(i).transpose(), i);
+  checkSeededBatch(X, seeds);
   for (std::size_t i = 0; i < seeds.size(); ++i)
     if (seeds[i].valid() && seeds[i].quad >= impl_->surface.nQuads())
       CARPUS_THROW_INPUT("closest point: seed ", i, " names quad ", seeds[i].quad, " of a surface with ",
@@ -910,16 +913,9 @@ std::vector<ClosestPoint> SurfaceQuery::closestPointsSeeded(const Eigen::Ref<con
   const int n = static_cast<int>(X.rows());
   std::vector<ClosestPoint> out(n);
   runParallel(threads, n, [&](int begin, int end) {
-    std::vector<Candidate> cands;
-    cands.reserve(64);
     for (int i = begin; i < end; ++i) {
       const Eigen::Vector3d x = X.row(i).transpose();
-      if (!seeds[i].valid()) {
-        out[i] = impl_->query(x, std::numeric_limits<double>::infinity(), cands);
-        continue;
-      }
-      const Refined warm = impl_->refine(x, seeds[i]);
-      out[i] = impl_->query(x, std::sqrt(warm.distance2), cands, &warm);
+      out[i] = seeds[i].valid() ? closestPointSeeded(x, seeds[i]) : closestPoint(x);
     }
   });
   return out;
