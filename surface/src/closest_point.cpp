@@ -241,6 +241,7 @@ struct Refined {
 }  // namespace
 
 constexpr int kMaxRegions = 256;
+constexpr double kMergeParam = 2e-4;
 
 struct SurfaceQuery::Impl {
   ManifoldSurface surface;
@@ -299,7 +300,7 @@ struct SurfaceQuery::Impl {
   // Each iteration costs one second-order evaluation; the position is re-evaluated only when the
   // step is large (to check descent), and the loop stops without another evaluation once the
   // predicted move |J step| is below the tolerance (the next correction is then of its square).
-  Refined refine(const Eigen::Vector3d& x, SurfacePoint p) const {
+  Refined refine(const Eigen::Vector3d& x, SurfacePoint p, const Refined* into = nullptr) const {
     const ChartAtlas& atlas = surface.atlas();
     Refined out;
     const double stepTol = options.tolerance * scale;
@@ -363,6 +364,15 @@ struct SurfaceQuery::Impl {
         if (an > 0.97) wn *= 0.97 / an;
         return atlas.fromChart(v, wn);
       };
+      // Merging into an already refined region `into`: when one of the first two Newton steps of a
+      // positive definite model lands within kMergeParam (quad units, well under 1e-3 mm) of its
+      // converged foot, this start is in that basin and would end there: `into` is returned without
+      // the remaining iterations.
+      if (into && positive && !alongBoundary && it <= 2) {
+        const SurfacePoint pn = moveTo(step);
+        if (pn.quad == into->p.quad && std::abs(pn.s - into->p.s) < kMergeParam && std::abs(pn.t - into->p.t) < kMergeParam)
+          return *into;
+      }
       if (positive && !alongBoundary && len < 0.05) {
         // A small step of a positive definite model: Newton on the local quadratic model
         // S~(d) = S + S_u d_u + S_v d_v + (S_uu d_u^2 + 2 S_uv d_u d_v + S_vv d_v^2) / 2 of the surface
@@ -575,7 +585,8 @@ struct SurfaceQuery::Impl {
         done[nDone++] = warm->position;
         continue;
       }
-      const Refined r = refine(x, seedFromTriangle(c.triangle, c.bary));
+      // Starts that fall into the best region so far end there without the remaining iterations.
+      const Refined r = refine(x, seedFromTriangle(c.triangle, c.bary), std::isfinite(best.distance2) ? &best : nullptr);
       ++refined;
       done[nDone++] = y;
       done[nDone++] = r.position;
