@@ -68,6 +68,24 @@ struct Candidate {
   Eigen::Vector3d bary;
 };
 
+// A cluster's triangles lie within the slab |n . (y - c)| <= halfThickness and the cylinder of
+// `radius` about the axis through c along n (centred frame, rounded up), so every point y of them has
+// |x - y|^2 >= (|p| - halfThickness)_+^2 + (rho - radius)_+^2, p and rho the axial and radial
+// coordinates of x. pad: the largest padST of its triangles.
+struct ClusterSlab {
+  double c[3], n[3];
+  double halfThickness, radius, pad;
+  // Every triangle of the cluster lies farther than `limit` from x (with a relative margin for the
+  // rounding of the bound: the exact distances decide near the limit).
+  bool beyond(const Eigen::Vector3d& x, double limit) const {
+    const double e0 = x[0] - c[0], e1 = x[1] - c[1], e2 = x[2] - c[2];
+    const double p = e0 * n[0] + e1 * n[1] + e2 * n[2];
+    const double rho = std::sqrt(std::max(0.0, e0 * e0 + e1 * e1 + e2 * e2 - p * p));
+    const double a = std::max(0.0, std::abs(p) - halfThickness), b = std::max(0.0, rho - radius);
+    return a * a + b * b > limit * limit * (1 + 1e-9);
+  }
+};
+
 struct PointQueryState {
   Eigen::Vector3d x;  // centred query point (double)
   double best = std::numeric_limits<double>::infinity();  // nearest triangle distance so far
@@ -87,6 +105,7 @@ struct PointQueryState {
   // Cluster scene: the triangles of cluster c are clusterTriangles[clusterStart[c] .. clusterStart[c + 1]).
   const unsigned* clusterStart = nullptr;
   const unsigned* clusterTriangles = nullptr;
+  const ClusterSlab* slabs = nullptr;  // with candidates: per cluster
 };
 
 float inflateRadius(double r, double absolute = 0) {
@@ -191,6 +210,10 @@ bool pointQueryCallback(RTCPointQueryFunctionArguments* args) {
 bool clusterQueryCallback(RTCPointQueryFunctionArguments* args) {
   auto* q = static_cast<PointQueryState*>(args->userPtr);
   const unsigned c = args->primID;
+  // With candidates, a cluster whose slab bound exceeds upper + pad holds no candidate and no triangle
+  // that could lower `upper`: its triangles need no test (the answer is unchanged). Embree's box test
+  // passes clusters that lie sideways of the foot: this rejects most of them.
+  if (q->slabs && q->candidates && q->slabs[c].beyond(q->x, q->upper + q->slabs[c].pad)) return false;
   bool shrank = false;
   for (unsigned k = q->clusterStart[c]; k < q->clusterStart[c + 1]; ++k)
     shrank = visitTriangle(q, q->clusterTriangles[k], args) || shrank;
@@ -209,6 +232,7 @@ struct WithinState {
   bool found = false;
   const unsigned* clusterStart = nullptr;  // as in PointQueryState
   const unsigned* clusterTriangles = nullptr;
+  const ClusterSlab* slabs = nullptr;
 };
 
 // Cluster scene: stops at the first triangle of the cluster within the limit.
@@ -216,6 +240,7 @@ bool withinCallback(RTCPointQueryFunctionArguments* args) {
   auto* q = static_cast<WithinState*>(args->userPtr);
   if (q->found) return false;
   const unsigned c = args->primID;
+  if (q->slabs && q->slabs[c].beyond(q->x, q->limit + q->slabs[c].pad)) return false;
   for (unsigned k = q->clusterStart[c]; k < q->clusterStart[c + 1]; ++k) {
     const unsigned f = q->clusterTriangles[k];
     if (beyondSphere(q->spheres, f, q->x, q->reach)) continue;
@@ -269,6 +294,7 @@ struct SurfaceQuery::Impl {
   // are tested, with a quarter of the callbacks).
   detail::EmbreeScene clusters;
   std::vector<unsigned> clusterStart, clusterTriangles;
+  std::vector<ClusterSlab> slabs;
 
   Impl(const ManifoldSurface& S, const SurfaceQueryOptions& o) : surface(S), options(o) {}
 
@@ -520,6 +546,7 @@ struct SurfaceQuery::Impl {
     st.reach = upper + padSTmax;
     st.clusterStart = clusterStart.data();
     st.clusterTriangles = clusterTriangles.data();
+    st.slabs = slabs.data();
     clusters.pointQuery(st.x.data(), inflateRadius(st.reach, floatPad), clusterQueryCallback, &st);
     if (cands.empty()) {  // radius too small (should not happen): unbounded retry
       st.best = st.upper = st.reach = std::numeric_limits<double>::infinity();
@@ -757,6 +784,45 @@ SurfaceQuery::SurfaceQuery(const ManifoldSurface& surface, const SurfaceQueryOpt
     I.clusterStart.push_back(static_cast<unsigned>(I.clusterTriangles.size()));
     CARPUS_ASSERT(I.clusterTriangles.size() == static_cast<std::size_t>(nT), "cluster layout changed");
     I.clusters = detail::EmbreeScene::boxes(std::move(bounds));
+    // Slabs of the clusters, from the double (centred) triangle corners.
+    const std::size_t nC = I.clusterStart.size() - 1;
+    I.slabs.assign(nC, ClusterSlab{});
+    for (std::size_t cl = 0; cl < nC; ++cl) {
+      Eigen::Vector3d centre = Eigen::Vector3d::Zero(), normal = Eigen::Vector3d::Zero();
+      int corners = 0;
+      double pad = 0;
+      for (unsigned k = I.clusterStart[cl]; k < I.clusterStart[cl + 1]; ++k) {
+        const unsigned f = I.clusterTriangles[k];
+        const Eigen::Map<const Eigen::Vector3d> a(&I.triVerts[9 * static_cast<std::size_t>(f)]),
+            b(&I.triVerts[9 * static_cast<std::size_t>(f) + 3]), c(&I.triVerts[9 * static_cast<std::size_t>(f) + 6]);
+        centre += a + b + c;
+        corners += 3;
+        normal += (b - a).cross(c - a);
+        pad = std::max(pad, static_cast<double>(I.padST[f]));
+      }
+      centre /= std::max(corners, 1);
+      const double nn = normal.norm();
+      // A degenerate cluster (no normal): an axis of zero length makes the bound the sphere bound.
+      if (nn > 0) normal /= nn;
+      double thick = 0, rad = 0;
+      for (unsigned k = I.clusterStart[cl]; k < I.clusterStart[cl + 1]; ++k)
+        for (int v = 0; v < 3; ++v) {
+          const Eigen::Map<const Eigen::Vector3d> y(&I.triVerts[9 * static_cast<std::size_t>(I.clusterTriangles[k]) + 3 * v]);
+          const Eigen::Vector3d e = y - centre;
+          const double p = e.dot(normal);
+          thick = std::max(thick, std::abs(p));
+          rad = std::max(rad, (e - p * normal).norm());
+        }
+      ClusterSlab& S = I.slabs[cl];
+      for (int d = 0; d < 3; ++d) {
+        S.c[d] = centre[d];
+        S.n[d] = normal[d];
+      }
+      // Rounded up; the triangles are convex hulls of their corners, so corners bound them.
+      S.halfThickness = thick * (1 + 1e-12) + 1e-12 * I.scale;
+      S.radius = rad * (1 + 1e-12) + 1e-12 * I.scale;
+      S.pad = pad;
+    }
   }
 }
 
@@ -947,6 +1013,7 @@ bool SurfaceQuery::mayBeWithin(const Eigen::Vector3d& x, double distance) const 
   st.reach = distance + I.padSTmax;
   st.clusterStart = I.clusterStart.data();
   st.clusterTriangles = I.clusterTriangles.data();
+  st.slabs = I.slabs.data();
   I.clusters.pointQuery(st.x.data(), inflateRadius(st.reach, I.floatPad), withinCallback, &st);
   return st.found;
 }
