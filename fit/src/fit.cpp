@@ -21,6 +21,7 @@ extern "C" void openblas_set_num_threads(int) __attribute__((weak));
 #include <tbb/parallel_for.h>
 
 #include "carpus/surface/closest_point.h"
+#include "carpus/surface/point_tree.h"
 #include "carpus/surface/tessellation.h"
 
 namespace carpus::fit {
@@ -712,23 +713,79 @@ Similarity align(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const FitO
     return std::sqrt(sum / static_cast<double>(std::max<Eigen::Index>(1, m)));
   };
 
-  // The data's closest points under sim (data into the generator frame: y = R^T (d - t) / s), the
-  // best 90% of them by distance, and their RMS in the data frame.
+  // The proxy of the multi-start: a tessellation of S with at least ~2,500 vertices (about 0.6 mm
+  // apart on a carpal bone) in a kd-tree; a data point's foot is its projection onto the tangent plane of
+  // the nearest vertex (the vertex itself on the surface's boundary, where the plane runs on past
+  // the surface). It ranks the starts and brings them near their optimum at a fraction of the cost
+  // of smooth closest points; the final ICP's last iterations use the smooth surface.
+  const int proxyRes = std::max(1, static_cast<int>(std::ceil(std::sqrt(2500.0 / std::max(1, S.nQuads())))));
+  const Tessellation proxyT = proxyRes == qo.resolution ? Tessellation{} : tessellate(S, proxyRes);
+  const Tessellation& PT = proxyRes == qo.resolution ? T : proxyT;
+  const PointTree proxyTree(PT.mesh.vertices);
+  std::vector<char> proxyBoundary(static_cast<std::size_t>(PT.mesh.nVertices()), 0);
+  {
+    std::vector<std::pair<int, int>> edges;
+    for (const auto& f : PT.mesh.faces)
+      for (std::size_t k = 0; k < f.size(); ++k) {
+        const int a = f[k], b = f[(k + 1) % f.size()];
+        edges.emplace_back(std::min(a, b), std::max(a, b));
+      }
+    std::sort(edges.begin(), edges.end());
+    for (std::size_t a = 0; a < edges.size();) {
+      std::size_t b = a;
+      while (b < edges.size() && edges[b] == edges[a]) ++b;
+      if (b - a == 1) proxyBoundary[edges[a].first] = proxyBoundary[edges[a].second] = 1;
+      a = b;
+    }
+  }
+
+  // The data's feet under sim (data into the generator frame: y = R^T (d - t) / s), the best 90% of
+  // them by distance, and their RMS in the data frame. `state` carries, per data row, the previous
+  // ICP step's smooth foot (smooth mode: local refinement from it instead of the global search; ICP
+  // moves the data a little per step, so they are the global feet but where a step carries a point
+  // across a thin part, which ICP tolerates: the trimming drops the worst 10%) or the previous
+  // nearest proxy vertex (the kd-tree's starting bound).
   struct Trimmed {
-    std::vector<ClosestPoint> cp;
+    Eigen::MatrixX3d feet;                       // generator frame
     std::vector<std::pair<double, int>> byDist;  // (distance, data index), the `keep` nearest first
     std::size_t keep = 0;
     double rms = 0;
   };
-  // `seeds` (the feet of the previous ICP step, one per data row): local refinement from them instead
-  // of the global search; ICP moves the data a little per step, so they are the global feet but where
-  // a step carries a point across a thin part (ICP tolerates that; the trimming drops the worst 10%).
-  auto trimmed = [&](const Similarity& sim, const Eigen::MatrixX3d& data, const std::vector<SurfacePoint>* seeds = nullptr) {
+  struct IcpState {
+    std::vector<SurfacePoint> feet;
+    std::vector<int> vertex;
+  };
+  auto trimmed = [&](const Similarity& sim, const Eigen::MatrixX3d& data, bool proxy, IcpState& state) {
     Trimmed t;
     const Eigen::MatrixX3d Y = ((data.rowwise() - sim.t.transpose()) * sim.R) / sim.s;
-    t.cp = seeds ? Q.closestPointsFrom(Y, *seeds, o.threads) : Q.closestPoints(Y, o.threads);
-    t.byDist.resize(t.cp.size());
-    for (std::size_t i = 0; i < t.cp.size(); ++i) t.byDist[i] = {t.cp[i].distance, static_cast<int>(i)};
+    const Eigen::Index rows = Y.rows();
+    t.feet.resize(rows, 3);
+    t.byDist.resize(static_cast<std::size_t>(rows));
+    if (proxy) {
+      state.vertex.resize(static_cast<std::size_t>(rows), -1);
+      for (Eigen::Index i = 0; i < rows; ++i) {
+        const Eigen::Vector3d y = Y.row(i).transpose();
+        const int k = proxyTree.nearest(y, state.vertex[i]);
+        state.vertex[i] = k;
+        const Eigen::Vector3d p = PT.mesh.vertices.row(k).transpose();
+        Eigen::Vector3d f = p;
+        if (!proxyBoundary[k]) {
+          const Eigen::Vector3d nk = PT.mesh.normals.row(k).transpose();
+          f = y - nk.dot(y - p) * nk;
+        }
+        t.feet.row(i) = f.transpose();
+        t.byDist[i] = {(y - f).norm(), static_cast<int>(i)};
+      }
+    } else {
+      const std::vector<ClosestPoint> cp =
+          state.feet.empty() ? Q.closestPoints(Y, o.threads) : Q.closestPointsFrom(Y, state.feet, o.threads);
+      state.feet.resize(cp.size());
+      for (std::size_t i = 0; i < cp.size(); ++i) {
+        state.feet[i] = cp[i].foot;
+        t.feet.row(static_cast<Eigen::Index>(i)) = cp[i].position.transpose();
+        t.byDist[i] = {cp[i].distance, static_cast<int>(i)};
+      }
+    }
     std::sort(t.byDist.begin(), t.byDist.end());
     t.keep = std::max<std::size_t>(6, t.byDist.size() * 9 / 10);
     double sum = 0;
@@ -737,17 +794,16 @@ Similarity align(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const FitO
     return t;
   };
 
-  auto icp = [&](Similarity sim, const Eigen::MatrixX3d& data, int iterations, double* outRms) {
+  // The last `exactLast` iterations project onto the smooth surface, the others onto the proxy.
+  auto icp = [&](Similarity sim, const Eigen::MatrixX3d& data, int iterations, int exactLast, double* outRms) {
     double err = 0;
-    std::vector<SurfacePoint> feet;
+    IcpState state;
     for (int it = 0; it < iterations; ++it) {
-      const Trimmed t = trimmed(sim, data, feet.empty() ? nullptr : &feet);
-      feet.resize(t.cp.size());
-      for (std::size_t i = 0; i < t.cp.size(); ++i) feet[i] = t.cp[i].foot;
+      const Trimmed t = trimmed(sim, data, it < iterations - exactLast, state);
       const std::size_t keep = t.keep;
       Eigen::MatrixX3d Qp(keep, 3), Dp(keep, 3);
       for (std::size_t k = 0; k < keep; ++k) {
-        Qp.row(k) = t.cp[t.byDist[k].second].position.transpose();
+        Qp.row(k) = t.feet.row(t.byDist[k].second);
         Dp.row(k) = data.row(t.byDist[k].second);
       }
       err = t.rms;
@@ -770,7 +826,8 @@ Similarity align(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const FitO
       *outRms = err;
       if (useBoundary) {  // the score of the final similarity
         Eigen::MatrixX3d Gb, Db;
-        const double de = trimmed(sim, data).rms;
+        IcpState fresh;
+        const double de = trimmed(sim, data, exactLast == 0, fresh).rms;
         const double be = boundaryPairs(sim, Gb, Db);
         *outRms = std::sqrt(de * de + be * be);
       }
@@ -798,7 +855,7 @@ Similarity align(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const FitO
       sim.R = Ud * sv.asDiagonal() * P * Ug.transpose();
       sim.t = cd - s0 * sim.R * cg;
       double err;
-      sim = icp(sim, Dsmall, 3, &err);
+      sim = icp(sim, Dsmall, 3, 0, &err);
       starts.emplace_back(err, sim);
     }
   if (useBoundary) {
@@ -812,7 +869,7 @@ Similarity align(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const FitO
         sim.R = Eigen::AngleAxisd(k * 0.25 * 3.14159265358979323846, ad.normalized()).toRotationMatrix() * R0;
         sim.t = cd - s0 * sim.R * cg;
         double err;
-        sim = icp(sim, Dsmall, 3, &err);
+        sim = icp(sim, Dsmall, 3, 0, &err);
         starts.emplace_back(err, sim);
       }
     }
@@ -821,7 +878,7 @@ Similarity align(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const FitO
   std::vector<std::pair<double, Similarity>> refined;
   for (std::size_t k = 0; k < std::min<std::size_t>(8, starts.size()); ++k) {
     double err;
-    const Similarity sim = icp(starts[k].second, Dsub, 5, &err);
+    const Similarity sim = icp(starts[k].second, Dsub, 5, 0, &err);
     refined.emplace_back(err, sim);
   }
   // Nearly symmetric bones fit almost equally well turned by 180 degrees; among the starts within
@@ -840,7 +897,9 @@ Similarity align(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const FitO
     }
   }
   // The final refinement on all data, or on an even subsample when the levels subsample too.
-  return icp(best, o.samplesPerVertex > 0 ? evenSubsample(D, 5000) : D, std::max(1, o.alignIterations), nullptr);
+  // All but its last 3 iterations run on the proxy (they only bring the similarity near the
+  // optimum: on control 1's six dense fits the final distances then move by < 0.0005 mm).
+  return icp(best, o.samplesPerVertex > 0 ? evenSubsample(D, 5000) : D, std::max(1, o.alignIterations), 3, nullptr);
 }
 
 // Seed scheme, level 3: each patch fitted alone to the data projecting into its support, with the

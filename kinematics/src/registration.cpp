@@ -14,6 +14,8 @@
 #include <numeric>
 #include <vector>
 
+#include "carpus/surface/point_tree.h"
+
 namespace carpus::kinematics {
 
 namespace {
@@ -45,109 +47,13 @@ void forBlocks(int n, int threads, Fn&& fn) {
 }
 
 // ---------------------------------------------------------------------------------------------
-// Static kd-tree over the tessellation vertices: nearest vertex of a query point.
-class KdTree {
- public:
-  explicit KdTree(const Eigen::MatrixX3d& P) {
-    const int n = static_cast<int>(P.rows());
-    std::vector<int> idx(n);
-    std::iota(idx.begin(), idx.end(), 0);
-    pts_.resize(3 * static_cast<std::size_t>(n));
-    ids_.resize(n);
-    pos_.resize(n);
-    nodes_.reserve(2 * static_cast<std::size_t>(n / kLeaf + 1));
-    build(P, idx, 0, n);
-    for (int i = 0; i < n; ++i) {
-      ids_[i] = idx[i];
-      pos_[idx[i]] = i;
-      for (int c = 0; c < 3; ++c) pts_[3 * static_cast<std::size_t>(i) + c] = P(idx[i], c);
-    }
-  }
-
-  /// Nearest point index and squared distance. `hint` (a point index, or -1) only speeds the search up:
-  /// its distance is the initial bound (e.g. the previous nearest point of a slightly moved query).
-  int nearest(const Eigen::Vector3d& q, int hint, double* d2out) const {
-    double best = kInf;
-    int bestIdx = -1;
-    if (hint >= 0) {
-      bestIdx = pos_[hint];
-      const double* p = &pts_[3 * static_cast<std::size_t>(bestIdx)];
-      const double dx = q[0] - p[0], dy = q[1] - p[1], dz = q[2] - p[2];
-      best = dx * dx + dy * dy + dz * dz;
-    }
-    search(0, q, best, bestIdx);
-    if (d2out) *d2out = best;
-    return ids_[bestIdx];
-  }
-
- private:
-  static constexpr int kLeaf = 8;
-  struct Node {
-    int begin = 0, end = 0;  // leaf range, or the whole subtree
-    int left = -1, right = -1;
-    int dim = -1;            // -1: leaf
-    double split = 0;
-  };
-  std::vector<Node> nodes_;
-  std::vector<double> pts_;
-  std::vector<int> ids_;  // tree position -> point index
-  std::vector<int> pos_;  // point index -> tree position
-
-  int build(const Eigen::MatrixX3d& P, std::vector<int>& idx, int begin, int end) {
-    const int id = static_cast<int>(nodes_.size());
-    nodes_.push_back(Node{begin, end});
-    if (end - begin <= kLeaf) return id;
-    Eigen::Vector3d lo = Eigen::Vector3d::Constant(kInf), hi = Eigen::Vector3d::Constant(-kInf);
-    for (int i = begin; i < end; ++i) {
-      lo = lo.cwiseMin(P.row(idx[i]).transpose());
-      hi = hi.cwiseMax(P.row(idx[i]).transpose());
-    }
-    int dim = 0;
-    (hi - lo).maxCoeff(&dim);
-    const int mid = (begin + end) / 2;
-    std::nth_element(idx.begin() + begin, idx.begin() + mid, idx.begin() + end,
-                     [&](int a, int b) { return P(a, dim) < P(b, dim) || (P(a, dim) == P(b, dim) && a < b); });
-    const double split = P(idx[mid], dim);
-    const int left = build(P, idx, begin, mid);
-    const int right = build(P, idx, mid, end);
-    Node& node = nodes_[id];
-    node.dim = dim;
-    node.split = split;
-    node.left = left;
-    node.right = right;
-    return id;
-  }
-
-  void search(int id, const Eigen::Vector3d& q, double& best, int& bestIdx) const {
-    const Node& node = nodes_[id];
-    if (node.dim < 0) {
-      for (int i = node.begin; i < node.end; ++i) {
-        const double* p = &pts_[3 * static_cast<std::size_t>(i)];
-        const double dx = q[0] - p[0], dy = q[1] - p[1], dz = q[2] - p[2];
-        const double d2 = dx * dx + dy * dy + dz * dz;
-        if (d2 < best) {
-          best = d2;
-          bestIdx = i;
-        }
-      }
-      return;
-    }
-    const double diff = q[node.dim] - node.split;
-    const int nearChild = diff < 0 ? node.left : node.right;
-    const int farChild = diff < 0 ? node.right : node.left;
-    search(nearChild, q, best, bestIdx);
-    if (diff * diff < best) search(farChild, q, best, bestIdx);
-  }
-};
-
-// ---------------------------------------------------------------------------------------------
 // Reference data derived from the SurfaceQuery's tessellation.
 struct Reference {
   const SurfaceQuery& query;
   const Eigen::MatrixX3d& vertices;
   const Eigen::MatrixX3d& normals;
   const std::vector<SurfacePoint>& sites;
-  KdTree tree;
+  PointTree tree;
   Eigen::Vector3d centroid = Eigen::Vector3d::Zero();  // area-weighted
   Eigen::Matrix3d covariance = Eigen::Matrix3d::Zero();
   double radius = 1;  // robust radius: median distance of the vertices to their coordinate-wise median
