@@ -16,7 +16,8 @@ constexpr double kInf = std::numeric_limits<double>::infinity();
 PointTree::PointTree(const Eigen::MatrixX3d& P) {
   const int n = static_cast<int>(P.rows());
   if (n == 0) CARPUS_THROW_INPUT("PointTree: no points");
-  if (!P.allFinite()) CARPUS_THROW_INPUT("PointTree: non-finite point coordinates");
+  for (int i = 0; i < n; ++i)
+    if (!P.row(i).allFinite()) CARPUS_THROW_INPUT("PointTree: point ", i, " has a non-finite coordinate");
   std::vector<int> idx(n);
   std::iota(idx.begin(), idx.end(), 0);
   nodes_.reserve(2 * static_cast<std::size_t>(n / kLeaf + 1));
