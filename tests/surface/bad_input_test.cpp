@@ -16,6 +16,7 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <limits>
 #include <sstream>
 #include <string>
@@ -519,5 +520,28 @@ TEST(Allocator, RetainFreedMemoryIsAcceptedByGlibc) {
   EXPECT_TRUE(carpus::retainFreedMemory());
 #else
   EXPECT_FALSE(carpus::retainFreedMemory());
+#endif
+}
+
+// The retained heap is advised for transparent huge pages (allocator.cpp): the kernel lists the advice
+// as "hg" among a mapping's VmFlags in /proc/self/smaps.
+TEST(Allocator, RetainedHeapIsAdvisedForHugePages) {
+#if defined(CARPUS_TEST_ASAN)
+  GTEST_SKIP() << "AddressSanitizer's allocator replaces glibc's";
+#elif !defined(__GLIBC__)
+  GTEST_SKIP() << "glibc only";
+#else
+  std::ifstream thp("/sys/kernel/mm/transparent_hugepage/enabled");
+  std::string mode((std::istreambuf_iterator<char>(thp)), std::istreambuf_iterator<char>());
+  if (!thp || mode.find("[never]") != std::string::npos)
+    GTEST_SKIP() << "transparent huge pages are off or absent on this kernel";
+  ASSERT_TRUE(carpus::retainFreedMemory());
+  std::ifstream smaps("/proc/self/smaps");
+  ASSERT_TRUE(smaps) << "no /proc/self/smaps";
+  std::string line;
+  bool advised = false;
+  while (std::getline(smaps, line))
+    if (line.rfind("VmFlags:", 0) == 0 && (line + " ").find(" hg ") != std::string::npos) advised = true;
+  EXPECT_TRUE(advised) << "no mapping of this process carries the huge-page advice";
 #endif
 }
