@@ -17,9 +17,16 @@
 #include <random>
 
 #include "bench_shapes.h"
+#include "carpus/surface/allocator.h"
 #include "carpus/surface/closest_point.h"
 
 using namespace carpus;
+
+// As the carpus tool does in main (apps/main.cpp, `carpus distance`): the allocator keeps freed
+// memory, and its retained heap is advised for huge pages (allocator.h). The batch calls return a
+// fresh vector of ~120-byte results per query (120 MB for 1M queries), which on a machine with slow
+// page faults (9 us per 4 kB page here) otherwise costs 10-15% of the query phase.
+[[maybe_unused]] static const bool kFreedMemoryRetained = carpus::retainFreedMemory();
 
 namespace {
 
