@@ -722,7 +722,7 @@ Similarity align(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const FitO
   const Tessellation proxyT = proxyRes == qo.resolution ? Tessellation{} : tessellate(S, proxyRes);
   const Tessellation& PT = proxyRes == qo.resolution ? T : proxyT;
   const PointTree proxyTree(PT.mesh.vertices);
-  std::vector<char> proxyBoundary(static_cast<std::size_t>(PT.mesh.nVertices()), 0);
+  std::vector<char> proxyBoundary(static_cast<std::size_t>(PT.mesh.nVertices()), 0);  // 1: no tangent plane
   {
     std::vector<std::pair<int, int>> edges;
     for (const auto& f : PT.mesh.faces)
@@ -737,6 +737,8 @@ Similarity align(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const FitO
       if (b - a == 1) proxyBoundary[edges[a].first] = proxyBoundary[edges[a].second] = 1;
       a = b;
     }
+    for (int v = 0; v < PT.mesh.nVertices(); ++v)  // no plane without a proper normal (a degenerate point)
+      if (!(std::abs(PT.mesh.normals.row(v).norm() - 1.0) < 1e-6)) proxyBoundary[v] = 1;
   }
 
   // The data's feet under sim (data into the generator frame: y = R^T (d - t) / s), the best 90% of
