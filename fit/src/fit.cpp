@@ -21,6 +21,7 @@ extern "C" void openblas_set_num_threads(int) __attribute__((weak));
 #include <tbb/parallel_for.h>
 
 #include "carpus/surface/closest_point.h"
+#include "carpus/surface/mesh_io.h"
 #include "carpus/surface/point_tree.h"
 #include "carpus/surface/tessellation.h"
 
@@ -723,23 +724,9 @@ Similarity align(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const FitO
   const Tessellation& PT = proxyRes == qo.resolution ? T : proxyT;
   const PointTree proxyTree(PT.mesh.vertices);
   std::vector<char> proxyBoundary(static_cast<std::size_t>(PT.mesh.nVertices()), 0);  // 1: no tangent plane
-  {
-    std::vector<std::pair<int, int>> edges;
-    for (const auto& f : PT.mesh.faces)
-      for (std::size_t k = 0; k < f.size(); ++k) {
-        const int a = f[k], b = f[(k + 1) % f.size()];
-        edges.emplace_back(std::min(a, b), std::max(a, b));
-      }
-    std::sort(edges.begin(), edges.end());
-    for (std::size_t a = 0; a < edges.size();) {
-      std::size_t b = a;
-      while (b < edges.size() && edges[b] == edges[a]) ++b;
-      if (b - a == 1) proxyBoundary[edges[a].first] = proxyBoundary[edges[a].second] = 1;
-      a = b;
-    }
-    for (int v = 0; v < PT.mesh.nVertices(); ++v)  // no plane without a proper normal (a degenerate point)
-      if (!(std::abs(PT.mesh.normals.row(v).norm() - 1.0) < 1e-6)) proxyBoundary[v] = 1;
-  }
+  for (int v : boundaryVertexIndices(PT.mesh)) proxyBoundary[v] = 1;
+  for (int v = 0; v < PT.mesh.nVertices(); ++v)  // no plane without a proper normal (a degenerate point)
+    if (!(std::abs(PT.mesh.normals.row(v).norm() - 1.0) < 1e-6)) proxyBoundary[v] = 1;
 
   // The data's feet under sim (data into the generator frame: y = R^T (d - t) / s), the best 90% of
   // them by distance, and their RMS in the data frame. `state` carries, per data row, the previous
