@@ -223,6 +223,7 @@ struct SolveCache {
   std::vector<int> blockRow;
   std::unique_ptr<LevelSolver> solver;
   bool analysed = false;
+  bool factored = false;  // the solver holds the factor of the last full solve (free DOFs as freeIndex, b)
 };
 
 // Weighted, regularised, damped least squares of one level, assembled quad by quad.
@@ -522,14 +523,66 @@ bool solveLevel(const std::vector<SparseWeights>& rows, const std::vector<Surfac
     solver.analyzePattern(N);
     cache.analysed = solver.info() == Eigen::Success;
   }
+  cache.factored = false;
   if (cache.analysed) solver.factorize(N);
   if (solver.info() != Eigen::Success) return false;
+  cache.factored = true;
   const Eigen::MatrixXd x = solver.solve(rhs);
   if (solver.info() != Eigen::Success || !x.allFinite()) return false;
   for (std::size_t i = 0; i < freeIndex.size(); ++i) {
     const int f = freeIndex[i];
     if (f < 0) continue;
     for (int c = 0; c < 3; ++c) X(static_cast<Eigen::Index>(i), c) = coupled ? x(3 * f + c, 0) : x(f, c);
+  }
+  return true;
+}
+
+// A chord step: the same least squares as solveLevel with this iteration's rows, weights and targets,
+// but solved with the factor that the cache holds from an earlier iteration of the level (its matrix
+// stands in for this iteration's). x <- x - N_old^-1 g, with g the gradient of this iteration's
+// objective at x (g = N x - rhs of the undamped system); its fixed point is the same as that of the
+// full iteration, and it costs one pass over the rows and one solve instead of an assembly and a
+// factorisation. Returns false (X untouched) when the cache holds no factor for the same free DOFs.
+bool chordStep(const std::vector<SparseWeights>& rows, const Eigen::MatrixX3d& normals, double tau,
+               const Eigen::VectorXd& w, const Eigen::MatrixX3d& D, const Sparse& reg,
+               const std::vector<int>& freeIndex, int nFree, Eigen::MatrixX3d& X, SolveCache& cache,
+               const Eigen::MatrixX3d* regRhs = nullptr) {
+  const bool coupled = tau < 1.0;
+  const int b = coupled ? 3 : 1;
+  if (!cache.factored || !cache.solver || cache.b != b || cache.freeIndex != freeIndex) return false;
+  const Eigen::Index dim = static_cast<Eigen::Index>(b) * nFree;
+  Eigen::MatrixXd g = Eigen::MatrixXd::Zero(dim, coupled ? 1 : 3);
+  auto add = [&](int f, const Eigen::RowVector3d& v) {
+    if (coupled)
+      for (int c = 0; c < 3; ++c) g(3 * f + c, 0) += v[c];
+    else
+      g.row(f) += v;
+  };
+  const Eigen::Index n = static_cast<Eigen::Index>(rows.size());
+  for (Eigen::Index r = 0; r < n; ++r) {
+    if (!(w[r] > 0)) continue;
+    Eigen::RowVector3d res = -D.row(r);
+    for (const auto& [i, a] : rows[r]) res += a * X.row(i);
+    if (coupled) {
+      const Eigen::RowVector3d nr = normals.row(r);
+      res = tau * res + ((1 - tau) * nr.dot(res)) * nr;
+    }
+    res *= w[r];
+    for (const auto& [i, a] : rows[r])
+      if (freeIndex[i] >= 0) add(freeIndex[i], a * res);
+  }
+  for (int k = 0; k < reg.outerSize(); ++k)
+    for (Sparse::InnerIterator it(reg, k); it; ++it)
+      if (freeIndex[it.row()] >= 0) add(freeIndex[it.row()], it.value() * X.row(it.col()));
+  if (regRhs)
+    for (std::size_t i = 0; i < freeIndex.size(); ++i)
+      if (freeIndex[i] >= 0) add(freeIndex[i], -regRhs->row(static_cast<Eigen::Index>(i)));
+  const Eigen::MatrixXd step = cache.solver->solve(g);
+  if (cache.solver->info() != Eigen::Success || !step.allFinite()) return false;
+  for (std::size_t i = 0; i < freeIndex.size(); ++i) {
+    const int f = freeIndex[i];
+    if (f < 0) continue;
+    for (int c = 0; c < 3; ++c) X(static_cast<Eigen::Index>(i), c) -= coupled ? step(3 * f + c, 0) : step(f, c);
   }
   return true;
 }
@@ -1224,8 +1277,14 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
         // system (3 x 25 unknowns per chart) costs ~10x more to factorise than three right-hand sides.
         const double tau = o.scheme == Scheme::Robust && level <= 2 ? o.tangentWeight : 1.0;
         const Sparse& reg = level <= 2 ? polyReg : patchReg;
-        if (nFree == 0 || !solveLevel(rows, *feet, *normals, tau, *weights, *target, reg, mu, freeIndex, nFree, X,
-                                      solveCache, level <= 2 && shapePrior ? &regTarget : nullptr)) {
+        const Eigen::MatrixX3d* rr = level <= 2 && shapePrior ? &regTarget : nullptr;
+        // Level 3's later iterations: a chord step with the first iteration's factor (its ~15k x 15k
+        // factorisation is most of an iteration; on dense scans the second step is undone anyway, at
+        // a sixth of the cost). Levels 1 and 2 move their feet too far per step for an old matrix.
+        const bool chord = level == 3 && it > 1 && o.level3ChordSteps &&
+                           chordStep(rows, *normals, tau, *weights, *target, reg, freeIndex, nFree, X, solveCache, rr);
+        if (!chord && (nFree == 0 || !solveLevel(rows, *feet, *normals, tau, *weights, *target, reg, mu, freeIndex, nFree, X,
+                                      solveCache, rr))) {
           res.status = Status::NumericalIssue;
           res.message = "level " + std::to_string(level) + ": the least-squares system could not be solved";
           break;

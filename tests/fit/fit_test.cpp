@@ -124,6 +124,33 @@ TEST(Fit, SeedSchemeWithPerPatchFitsAndGridConstraints) {
   EXPECT_LE(r.levels[3].rmsMm, r.levels[2].rmsMm * (1 + 1e-9));  // never worse than the level before
 }
 
+// Level 3's chord steps (the first iteration's factor reused with each later iteration's gradient) reach
+// what full Gauss-Newton solves reach. The dense preset on CT contours keeps level 3 iterating (the
+// steps are accepted, unlike on dense meshes where the second is undone), so both paths are exercised.
+TEST(Fit, Level3ChordStepsReachWhatFullSolvesReach) {
+  const PhantomCase c = makeCase("scaphoid");
+  FitOptions o = denseScanOptions();
+  o.level3ChordSteps = false;
+  const FitResult full = fitSurface(c.ct.points, c.generator, o);
+  o.level3ChordSteps = true;
+  const FitResult chord = fitSurface(c.ct.points, c.generator, o);
+  ASSERT_NE(full.status, Status::NumericalIssue) << full.message;
+  ASSERT_NE(chord.status, Status::NumericalIssue) << chord.message;
+  ASSERT_EQ(chord.levels.size(), 4u);
+  std::printf("level 3: full %d iterations, mean %.5f / max %.4f mm; chord %d iterations, mean %.5f / max %.4f mm\n",
+              full.levels[3].iterations, full.final.meanMm, full.final.maxMm, chord.levels[3].iterations,
+              chord.final.meanMm, chord.final.maxMm);
+  EXPECT_GT(chord.levels[3].iterations, 2);  // chord steps were taken and accepted
+  EXPECT_LT(chord.levels[3].rmsMm, chord.levels[2].rmsMm);
+  EXPECT_NEAR(chord.final.meanMm, full.final.meanMm, 0.01 * full.final.meanMm);
+  EXPECT_NEAR(chord.final.maxMm, full.final.maxMm, 0.05 * full.final.maxMm);
+  double twoFull, hausFull, twoChord, hausChord;
+  truthDistances(full.surface, c.shape, &twoFull, &hausFull);
+  truthDistances(chord.surface, c.shape, &twoChord, &hausChord);
+  EXPECT_NEAR(twoChord, twoFull, 0.05 * twoFull);
+  EXPECT_NEAR(hausChord, hausFull, 0.05 * hausFull);
+}
+
 // The real bones of ../shared/data/manske-carpal (three people; mesh vertices as data, 10k-20k points),
 // each with the generator of its bone type (data/generators/<type>.obj) and the dense-scan options. The
 // issue's goal: mean data-to-surface distance <= 0.03 mm and max <= 0.2 mm on every bone.
