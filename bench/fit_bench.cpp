@@ -5,6 +5,9 @@
 //  - Phantom scaphoid (CT-style: 1 mm slices, 0.02 mm noise): seed vs robust scheme vs dense-scan options
 //    (phantom generator, refinement 2 there), and how the time
 //    grows with the number of points (contour spacing 0.4 .. 0.01 mm: about 1.7k .. 70k points).
+// Every fit builds its surface topology (the cache of buildSurfaceTopology is emptied first) except in
+// the topology_cached:1 runs, where the same generator and options were used before (a cohort, a pose
+// series: the topology is then shared, manifold_surface.h).
 // Counters: points, mean/max data-to-surface distance (mm), iterations and seconds per level.
 #include <benchmark/benchmark.h>
 
@@ -16,6 +19,7 @@
 #include "carpus/surface/allocator.h"
 #include "carpus/fit/fit.h"
 #include "carpus/fit/phantom.h"
+#include "carpus/surface/manifold_surface.h"
 #include "carpus/surface/mesh_io.h"
 
 using namespace carpus;
@@ -24,6 +28,11 @@ using namespace carpus::fit;
 namespace {
 
 const std::string kData = std::string(CARPUS_SHARED_DATA_DIR) + "/manske-carpal/";
+
+void forgetTopologies() {
+  setSurfaceTopologyCacheCapacity(0);
+  setSurfaceTopologyCacheCapacity(8);
+}
 
 void report(benchmark::State& state, const FitResult& r, Eigen::Index points) {
   state.counters["points"] = static_cast<double>(points);
@@ -55,8 +64,13 @@ void BM_FitRealBone(benchmark::State& state, const std::string& file, const std:
   FitOptions o = state.range(1) ? denseScanOptions() : FitOptions{};
   o.threads = 1;
   o.surface.levels = static_cast<int>(state.range(0));
+  const bool cached = state.range(2) != 0;
   std::optional<FitResult> r;
   for (auto _ : state) {
+    state.PauseTiming();
+    forgetTopologies();
+    if (cached) buildSurfaceTopology(generatorOf(type).topology, o.surface);
+    state.ResumeTiming();
     r.emplace(fitSurface(points, generatorOf(type), o));
   }
   report(state, *r, points.rows());
@@ -74,6 +88,9 @@ void BM_FitPhantomScaphoid(benchmark::State& state, Scheme scheme, bool dense) {
   o.scheme = scheme;
   std::optional<FitResult> r;
   for (auto _ : state) {
+    state.PauseTiming();
+    forgetTopologies();
+    state.ResumeTiming();
     r.emplace(fitSurface(s.points, generatorOf("scaphoid"), o));
   }
   report(state, *r, s.points.rows());
@@ -84,8 +101,8 @@ void BM_FitPhantomScaphoid(benchmark::State& state, Scheme scheme, bool dense) {
 
 #define CARPUS_REAL(name, file, type)                                                                      \
   BENCHMARK_CAPTURE(BM_FitRealBone, name, std::string(file), std::string(type))                             \
-      ->ArgNames({"refinement", "dense"})->Args({1, 0})->Args({2, 0})->Args({2, 1})                           \
-      ->Unit(benchmark::kMillisecond)->Iterations(1)
+      ->ArgNames({"refinement", "dense", "topology_cached"})->Args({1, 0, 0})->Args({2, 0, 0})->Args({2, 1, 0})  \
+      ->Args({2, 1, 1})->Unit(benchmark::kMillisecond)->Iterations(1)
 CARPUS_REAL(c1_scaphoid, "ControlSample1_R_Scaphoid_Mesh.vtk", "scaphoid");
 CARPUS_REAL(c1_lunate, "ControlSample1_R_Lunate_Mesh.vtk", "lunate");
 CARPUS_REAL(c1_capitate, "ControlSample1_R_Capitate_Mesh.vtk", "capitate");
@@ -98,7 +115,8 @@ CARPUS_REAL(i1_capitate, "InjurySample1_R_Capitate_Mesh.vtk", "capitate");
 // The generic genus-0 generator on the same bones, dense-scan preset only.
 #define CARPUS_CAPSULE(name, file)                                                                          \
   BENCHMARK_CAPTURE(BM_FitRealBone, name, std::string(file), std::string("capsule"))                        \
-      ->ArgNames({"refinement", "dense"})->Args({2, 1})->Unit(benchmark::kMillisecond)->Iterations(1)
+      ->ArgNames({"refinement", "dense", "topology_cached"})->Args({2, 1, 0})->Args({2, 1, 1})                \
+      ->Unit(benchmark::kMillisecond)->Iterations(1)
 CARPUS_CAPSULE(c1_scaphoid_capsule, "ControlSample1_R_Scaphoid_Mesh.vtk");
 CARPUS_CAPSULE(c1_lunate_capsule, "ControlSample1_R_Lunate_Mesh.vtk");
 CARPUS_CAPSULE(c1_capitate_capsule, "ControlSample1_R_Capitate_Mesh.vtk");

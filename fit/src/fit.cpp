@@ -1217,6 +1217,7 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
         } else {
           const int m = S.options().grid, nc = m * m;
           X = S.controlPoints();
+          patchesFitted = 0;  // this iteration's (the report's is the last iteration's)
           // Patches with too little data stay as they are.
           std::vector<int> count(S.nCharts(), 0);
           for (Eigen::Index r = 0; r < n; ++r) {

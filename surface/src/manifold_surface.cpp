@@ -5,6 +5,8 @@
 #include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cmath>
+#include <list>
+#include <mutex>
 #include <tbb/parallel_for.h>
 
 #include "bspline.h"
@@ -139,9 +141,76 @@ Eigen::VectorXd ManifoldSurface::patchBasis(Complex w) const {
   return out;
 }
 
+namespace {
+
+std::shared_ptr<const SurfaceTopology> buildTopologyUncached(const PolyhedronTopology& generator,
+                                                             const SurfaceOptions& o);
+
+// The topologies built last, keyed by the generator's connectivity and the resolved options: fits of
+// many bones with one generator (a cohort, a pose series, the demo) and surfaces read back from files
+// share one topology instead of building it again (0.1-0.3 s each for two refinement steps). A miss
+// builds outside the lock (two threads missing the same key both build; the first inserted wins), so
+// a build that runs parallel loops never waits on another thread's build.
+struct TopologyKey {
+  int nVertices = 0;
+  std::vector<std::vector<int>> faces;
+  SurfaceOptions options;
+  bool operator==(const TopologyKey& b) const {
+    const SurfaceOptions &x = options, &y = b.options;
+    return nVertices == b.nVertices && x.levels == y.levels && x.k == y.k && x.degree == y.degree &&
+           x.grid == y.grid && x.blendInner == y.blendInner && x.blendOuter == y.blendOuter &&
+           x.limitDepth == y.limitDepth && x.smoothing == y.smoothing && faces == b.faces;
+  }
+};
+
+struct TopologyCache {
+  std::mutex mutex;
+  std::list<std::pair<TopologyKey, std::shared_ptr<const SurfaceTopology>>> entries;  // most recent first
+  std::size_t capacity = 8;
+};
+
+TopologyCache& topologyCache() {
+  static TopologyCache cache;
+  return cache;
+}
+
+}  // namespace
+
+void setSurfaceTopologyCacheCapacity(std::size_t entries) {
+  TopologyCache& c = topologyCache();
+  std::lock_guard<std::mutex> lock(c.mutex);
+  c.capacity = entries;
+  while (c.entries.size() > c.capacity) c.entries.pop_back();
+}
+
 std::shared_ptr<const SurfaceTopology> buildSurfaceTopology(const PolyhedronTopology& generator,
                                                             const SurfaceOptions& options) {
   const SurfaceOptions o = resolveOptions(options);
+  TopologyCache& c = topologyCache();
+  TopologyKey key{generator.nVertices(), generator.faces(), o};
+  {
+    std::lock_guard<std::mutex> lock(c.mutex);
+    if (c.capacity == 0) return buildTopologyUncached(generator, o);
+    for (auto it = c.entries.begin(); it != c.entries.end(); ++it)
+      if (it->first == key) {
+        c.entries.splice(c.entries.begin(), c.entries, it);
+        return it->second;
+      }
+  }
+  std::shared_ptr<const SurfaceTopology> built = buildTopologyUncached(generator, o);
+  std::lock_guard<std::mutex> lock(c.mutex);
+  for (auto it = c.entries.begin(); it != c.entries.end(); ++it)
+    if (it->first == key) return it->second;  // another thread was first
+  if (c.capacity == 0) return built;
+  c.entries.emplace_front(std::move(key), built);
+  while (c.entries.size() > c.capacity) c.entries.pop_back();
+  return built;
+}
+
+namespace {
+
+std::shared_ptr<const SurfaceTopology> buildTopologyUncached(const PolyhedronTopology& generator,
+                                                             const SurfaceOptions& o) {
   SubdivisionStep refined = catmullClark(generator, o.levels);
   BlendFunction blend(o.k, o.blendInner, o.blendOuter);
   ChartAtlas atlas(refined.topology, blend);
@@ -212,6 +281,8 @@ std::shared_ptr<const SurfaceTopology> buildSurfaceTopology(const PolyhedronTopo
   });
   return topo;
 }
+
+}  // namespace
 
 // ---------------------------------------------------------------------------------------------
 // Surface

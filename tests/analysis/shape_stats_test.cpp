@@ -605,8 +605,11 @@ TEST(ShapeStatistics, BadInputNamesTheSubject) {
   EXPECT_NE(e.find("control point 17"), std::string::npos) << e;
   EXPECT_NE(e.find("NaN"), std::string::npos) << e;
 
-  // A surface read back from its file has its own topology object but the same structure: accepted.
+  // A surface with its own topology object but the same structure (read back from its file with the
+  // topology cache off, as in another process): accepted.
+  carpus::setSurfaceTopologyCacheCapacity(0);
   const ManifoldSurface reread = carpus::parseSurface(carpus::formatSurface(subjects[3]), "d.surface");
+  carpus::setSurfaceTopologyCacheCapacity(8);
   ASSERT_NE(reread.sharedTopology(), subjects[3].sharedTopology());
   q = p;
   q[3] = &reread;

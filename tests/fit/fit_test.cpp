@@ -141,6 +141,8 @@ TEST(Fit, Level3ChordStepsReachWhatFullSolvesReach) {
               full.levels[3].iterations, full.final.meanMm, full.final.maxMm, chord.levels[3].iterations,
               chord.final.meanMm, chord.final.maxMm);
   EXPECT_GT(chord.levels[3].iterations, 2);  // chord steps were taken and accepted
+  EXPECT_GT(chord.levels[3].patchesFitted, chord.surface.nCharts() / 2);
+  EXPECT_LE(chord.levels[3].patchesFitted, chord.surface.nCharts());  // the last iteration's, not a sum
   EXPECT_LT(chord.levels[3].rmsMm, chord.levels[2].rmsMm);
   EXPECT_NEAR(chord.final.meanMm, full.final.meanMm, 0.01 * full.final.meanMm);
   EXPECT_NEAR(chord.final.maxMm, full.final.maxMm, 0.05 * full.final.maxMm);

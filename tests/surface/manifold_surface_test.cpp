@@ -362,6 +362,34 @@ TEST(ManifoldSurface, CurvatureOfNearSphere) {
   }
 }
 
+// Generators of one connectivity share one topology (buildSurfaceTopology keeps the last ones built):
+// the second surface is the same as one built from scratch, positions and all, and other options or
+// another connectivity give another topology.
+TEST(ManifoldSurface, SameConnectivitySharesTheTopology) {
+  PolygonMesh a = genus1Mesh(), b = genus1Mesh();
+  for (int v = 0; v < b.nVertices(); ++v) b.vertices.row(v) *= 1.0 + 0.01 * (v % 5);  // other positions
+  const ManifoldSurface Sa = ManifoldSurface::fromGenerator(poly(a));
+  const ManifoldSurface Sb = ManifoldSurface::fromGenerator(poly(b));
+  EXPECT_EQ(&Sa.topology(), &Sb.topology());
+  setSurfaceTopologyCacheCapacity(0);
+  const ManifoldSurface fresh = ManifoldSurface::fromGenerator(poly(b));
+  setSurfaceTopologyCacheCapacity(8);
+  EXPECT_NE(&fresh.topology(), &Sb.topology());
+  double worst = 0;
+  for (const SurfacePoint& p : randomPoints(Sb.nQuads(), 200, 7))
+    worst = std::max(worst, (Sb.evaluate(p, 2).duv - fresh.evaluate(p, 2).duv).norm() +
+                                (Sb.position(p) - fresh.position(p)).norm());
+  EXPECT_EQ(worst, 0.0);
+  EXPECT_GT((Sa.controlPoints() - Sb.controlPoints()).norm(), 0.01);  // positions were not shared
+  SurfaceOptions two;
+  two.levels = 2;
+  EXPECT_NE(&ManifoldSurface::fromGenerator(poly(a), two).topology(), &Sa.topology());
+  EXPECT_NE(&ManifoldSurface::fromGenerator(poly(genus2Mesh())).topology(), &Sa.topology());
+  // The cache was emptied above, so the next build is a new one, shared again from then on.
+  const ManifoldSurface Sc = ManifoldSurface::fromGenerator(poly(a));
+  EXPECT_EQ(&ManifoldSurface::fromGenerator(poly(b)).topology(), &Sc.topology());
+}
+
 TEST(ManifoldSurface, RejectsBadOptions) {
   SurfaceOptions o;
   o.k = 3;

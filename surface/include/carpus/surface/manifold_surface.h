@@ -53,9 +53,15 @@ struct SurfaceTopology {
 /// differences along i, along j, and (times 2) mixed. The smoothness term of every patch fit.
 Eigen::MatrixXd controlGridThinPlate(int m);
 
-/// Build the topology: validates options (throws InvalidInput).
+/// Build the topology: validates options (throws InvalidInput). The last topologies built are kept
+/// (by the generator's connectivity and the resolved options) and returned again for the same
+/// generator connectivity and options: positions do not enter the topology. Thread-safe.
 std::shared_ptr<const SurfaceTopology> buildSurfaceTopology(const PolyhedronTopology& generator,
                                                             const SurfaceOptions& options = {});
+
+/// How many topologies buildSurfaceTopology keeps (default 8, about 5 MB each for a carpal generator
+/// refined twice); 0 = none (every call builds). Surfaces keep their own topology alive regardless.
+void setSurfaceTopologyCacheCapacity(std::size_t entries);
 
 /// Position and derivatives at a surface point, with respect to the local coordinates (x, y) of the
 /// evaluation: either the quad's (s, t) or a chart's (Re w, Im w).
