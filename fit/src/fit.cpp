@@ -12,6 +12,7 @@ extern "C" void openblas_set_num_threads(int) __attribute__((weak));
 #include <array>
 #include <chrono>
 #include <cstdint>
+#include <limits>
 #include <cmath>
 #include <memory>
 #include <numeric>
@@ -1183,7 +1184,12 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
     bool converged = false;
     int patchesFitted = 0;
     SolveCache solveCache;  // the pattern and symbolic factorisation, shared by the level's iterations
+    // Chord steps (FitOptions::chordSteps): chordTaken = this iteration's step was one; fullStep = the
+    // step is taken again as a full solve (a level-2 chord step that made the fit worse).
+    bool fullStep = false, chordTaken = false;
+    double lastChange = std::numeric_limits<double>::infinity();  // the last accepted step's, relative
     for (it = 1; it <= o.maxIterations; ++it) {
+      chordTaken = false;
       const ManifoldSurface before = S;  // the step is undone if it makes the fit worse
       const Projection projectionBefore = P;
       // Robust weights from level 2 on: at level 1 large residuals are misfit of the coarse shape,
@@ -1279,17 +1285,23 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
         const double tau = o.scheme == Scheme::Robust && level <= 2 ? o.tangentWeight : 1.0;
         const Sparse& reg = level <= 2 ? polyReg : patchReg;
         const Eigen::MatrixX3d* rr = level <= 2 && shapePrior ? &regTarget : nullptr;
-        // Level 3's later iterations: a chord step with the first iteration's factor (its ~15k x 15k
-        // factorisation is most of an iteration; on dense scans the second step is undone anyway, at
-        // a sixth of the cost). Levels 1 and 2 move their feet too far per step for an old matrix.
-        const bool chord = level == 3 && it > 1 && o.level3ChordSteps &&
+        // Chord steps with the factor of the level's last full solve. Level 3 after its first iteration
+        // (its ~15k x 15k factorisation is most of an iteration; on dense scans the second step is
+        // undone anyway, now at a sixth of the cost). Level 2 once a step changed the RMS by less than
+        // 20% (after the first, large, step the feet move too far for the old matrix); a level-2 chord
+        // step that makes the fit worse is taken again as a full solve. Level 1's system is tiny.
+        const bool chord = o.scheme == Scheme::Robust && o.chordSteps && it > 1 &&
+                           (level == 3 || (level == 2 && !fullStep && lastChange < 0.2)) &&
                            chordStep(rows, *normals, tau, *weights, *target, reg, freeIndex, nFree, X, solveCache, rr);
         if (!chord && (nFree == 0 || !solveLevel(rows, *feet, *normals, tau, *weights, *target, reg, mu, freeIndex, nFree, X,
                                       solveCache, rr))) {
+          chordTaken = false;
           res.status = Status::NumericalIssue;
           res.message = "level " + std::to_string(level) + ": the least-squares system could not be solved";
           break;
         }
+        chordTaken = chord;
+        fullStep = false;
         if (level == 1) S.setGeneratorPositions(X);
         else if (level == 2) S.setManifoldPositions(X);
         else S.setControlPoints(ControlPoints(X));
@@ -1301,6 +1313,13 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
         res.message = "level " + std::to_string(level) + ": non-finite distances";
         break;
       }
+      if (now > prevRms * (1 + 1e-9) && chordTaken && level == 2) {
+        S = before;
+        P = projectionBefore;
+        fullStep = true;
+        --it;  // the same iteration again, as a full solve (the weights come out the same from P)
+        continue;
+      }
       if (now > prevRms * (1 + 1e-9)) {
         // Worse than before (e.g. a fold pulled by re-weighted data): keep the previous surface and
         // end this level.
@@ -1310,6 +1329,7 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
         break;
       }
       const double change = std::abs(prevRms - now);
+      lastChange = change / std::max(now, 1e-300);
       prevRms = now;
       // A level that another level follows only has to bring the surface into that level's basin.
       const double tol = level < o.levels ? std::max(o.tolerance, o.coarseTolerance) : o.tolerance;

@@ -124,15 +124,15 @@ TEST(Fit, SeedSchemeWithPerPatchFitsAndGridConstraints) {
   EXPECT_LE(r.levels[3].rmsMm, r.levels[2].rmsMm * (1 + 1e-9));  // never worse than the level before
 }
 
-// Level 3's chord steps (the first iteration's factor reused with each later iteration's gradient) reach
-// what full Gauss-Newton solves reach. The dense preset on CT contours keeps level 3 iterating (the
-// steps are accepted, unlike on dense meshes where the second is undone), so both paths are exercised.
-TEST(Fit, Level3ChordStepsReachWhatFullSolvesReach) {
+// Chord steps (an earlier iteration's factor reused with each later iteration's gradient) reach what
+// full solves reach. The dense preset on CT contours keeps level 3 iterating (the steps are accepted,
+// unlike on dense meshes where the second is undone), so both paths are exercised.
+TEST(Fit, ChordStepsReachWhatFullSolvesReach) {
   const PhantomCase c = makeCase("scaphoid");
   FitOptions o = denseScanOptions();
-  o.level3ChordSteps = false;
+  o.chordSteps = false;
   const FitResult full = fitSurface(c.ct.points, c.generator, o);
-  o.level3ChordSteps = true;
+  o.chordSteps = true;
   const FitResult chord = fitSurface(c.ct.points, c.generator, o);
   ASSERT_NE(full.status, Status::NumericalIssue) << full.message;
   ASSERT_NE(chord.status, Status::NumericalIssue) << chord.message;
@@ -151,6 +151,31 @@ TEST(Fit, Level3ChordStepsReachWhatFullSolvesReach) {
   truthDistances(chord.surface, c.shape, &twoChord, &hausChord);
   EXPECT_NEAR(twoChord, twoFull, 0.05 * twoFull);
   EXPECT_NEAR(hausChord, hausFull, 0.05 * hausFull);
+}
+
+// On a dense real bone (control 1 capitate, dense preset) level 2 takes chord steps once its steps are
+// small, and level 3's second step (a chord step) is undone: the fit matches the full solves'.
+TEST(Fit, ChordStepsOnARealBoneMatchFullSolves) {
+  const std::string file = std::string(CARPUS_SHARED_DATA_DIR) + "/manske-carpal/ControlSample1_R_Capitate_Mesh.vtk";
+  if (!std::filesystem::exists(file)) GTEST_SKIP() << "real bone data not found at " << file << " (../shared/data absent)";
+  const Eigen::MatrixX3d points = readMesh(file).vertices;
+  const Polyhedron g = readPolyhedron(std::string(CARPUS_SOURCE_DIR) + "/data/generators/capitate.obj");
+  FitOptions o = denseScanOptions();
+  o.chordSteps = false;
+  const FitResult full = fitSurface(points, g, o);
+  o.chordSteps = true;
+  const FitResult chord = fitSurface(points, g, o);
+  ASSERT_EQ(full.levels.size(), 4u);
+  ASSERT_EQ(chord.levels.size(), 4u);
+  // (No times printed: the first fit of a process also pays for its memory's first touch; see bench/.)
+  std::printf("capitate: full L2 %d it mean %.5f, final mean %.5f / max %.4f mm; chord L2 %d it mean %.5f, "
+              "final mean %.5f / max %.4f mm\n",
+              full.levels[2].iterations, full.levels[2].meanMm, full.final.meanMm, full.final.maxMm,
+              chord.levels[2].iterations, chord.levels[2].meanMm, chord.final.meanMm, chord.final.maxMm);
+  EXPECT_NEAR(chord.levels[2].meanMm, full.levels[2].meanMm, 0.01 * full.levels[2].meanMm);
+  EXPECT_NEAR(chord.final.meanMm, full.final.meanMm, 0.01 * full.final.meanMm);
+  EXPECT_NEAR(chord.final.maxMm, full.final.maxMm, 0.05 * full.final.maxMm);
+  EXPECT_LE(chord.final.maxMm, 0.2);
 }
 
 // The real bones of ../shared/data/manske-carpal (three people; mesh vertices as data, 10k-20k points),

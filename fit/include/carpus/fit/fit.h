@@ -50,10 +50,12 @@ struct FitOptions {
   double tolerance = 5e-3;         ///< stop the last level when |RMS change| < tolerance * RMS
   double coarseTolerance = 0;      ///< the same for a level that another level follows (at least tolerance)
   int maxIterations = 15;          ///< per level
-  /// Robust scheme, level 3: iterations after the first solve with the first iteration's factorisation
-  /// (chord steps: the new gradient, the old matrix; the same fixed point) instead of assembling and
-  /// factorising again; false = a full Gauss-Newton solve in every iteration.
-  bool level3ChordSteps = true;
+  /// Robust scheme: chord steps, which solve with the factorisation of the level's last full solve (the
+  /// new gradient, the old matrix; the same fixed point) instead of assembling and factorising again:
+  /// level 3 after its first iteration, level 2 once a step changed the RMS by less than 20% (a level-2
+  /// chord step that makes the fit worse is taken again as a full solve); false = a full solve in every
+  /// iteration.
+  bool chordSteps = true;
   /// Levels 1 and 2 fit a spatially even subsample of about this many points per polyhedron vertex
   /// (0 = all points; then the alignment uses all points too); level 3 and the reports use all points.
   int samplesPerVertex = 0;
