@@ -1287,11 +1287,14 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
         const Eigen::MatrixX3d* rr = level <= 2 && shapePrior ? &regTarget : nullptr;
         // Chord steps with the factor of the level's last full solve. Level 3 after its first iteration
         // (its ~15k x 15k factorisation is most of an iteration; on dense scans the second step is
-        // undone anyway, now at a sixth of the cost). Level 2 once a step changed the RMS by less than
-        // 20% (after the first, large, step the feet move too far for the old matrix); a level-2 chord
-        // step that makes the fit worse is taken again as a full solve. Level 1's system is tiny.
+        // undone anyway, now at a sixth of the cost). Level 2 with point-to-plane residuals (the dense
+        // preset) once a step changed the RMS by less than 20% (after the first, large, step the feet
+        // move too far for the old matrix); a level-2 chord step that makes the fit worse is taken
+        // again as a full solve. Not at a point-to-point level 2: on a sparse noise-free phantom lunate
+        // the chord path re-weighted for 11 iterations instead of 6 and ended at a plain RMS of 0.053
+        // instead of 0.049 mm (docs/fit.md). Level 1's system is tiny.
         const bool chord = o.scheme == Scheme::Robust && o.chordSteps && it > 1 &&
-                           (level == 3 || (level == 2 && !fullStep && lastChange < 0.2)) &&
+                           (level == 3 || (level == 2 && tau < 1.0 && !fullStep && lastChange < 0.2)) &&
                            chordStep(rows, *normals, tau, *weights, *target, reg, freeIndex, nFree, X, solveCache, rr);
         if (!chord && (nFree == 0 || !solveLevel(rows, *feet, *normals, tau, *weights, *target, reg, mu, freeIndex, nFree, X,
                                       solveCache, rr))) {

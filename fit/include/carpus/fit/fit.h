@@ -52,9 +52,9 @@ struct FitOptions {
   int maxIterations = 15;          ///< per level
   /// Robust scheme: chord steps, which solve with the factorisation of the level's last full solve (the
   /// new gradient, the old matrix; the same fixed point) instead of assembling and factorising again:
-  /// level 3 after its first iteration, level 2 once a step changed the RMS by less than 20% (a level-2
-  /// chord step that makes the fit worse is taken again as a full solve); false = a full solve in every
-  /// iteration.
+  /// level 3 after its first iteration, level 2 with point-to-plane residuals (tangentWeight < 1) once a
+  /// step changed the RMS by less than 20% (a level-2 chord step that makes the fit worse is taken again
+  /// as a full solve); false = a full solve in every iteration.
   bool chordSteps = true;
   /// Levels 1 and 2 fit a spatially even subsample of about this many points per polyhedron vertex
   /// (0 = all points; then the alignment uses all points too); level 3 and the reports use all points.
