@@ -190,13 +190,13 @@ std::shared_ptr<const SurfaceTopology> buildSurfaceTopology(const PolyhedronTopo
   TopologyKey key{generator.nVertices(), generator.faces(), o};
   {
     std::lock_guard<std::mutex> lock(c.mutex);
-    if (c.capacity == 0) return buildTopologyUncached(generator, o);
     for (auto it = c.entries.begin(); it != c.entries.end(); ++it)
       if (it->first == key) {
         c.entries.splice(c.entries.begin(), c.entries, it);
         return it->second;
       }
   }
+  // Never under the lock: the build's parallel loops may run another task that builds a topology.
   std::shared_ptr<const SurfaceTopology> built = buildTopologyUncached(generator, o);
   std::lock_guard<std::mutex> lock(c.mutex);
   for (auto it = c.entries.begin(); it != c.entries.end(); ++it)

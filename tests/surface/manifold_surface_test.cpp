@@ -7,6 +7,7 @@
 #include <cmath>
 #include <map>
 #include <random>
+#include <tbb/parallel_for.h>
 
 #include "carpus/surface/error.h"
 #include "carpus/surface/manifold_surface.h"
@@ -388,6 +389,25 @@ TEST(ManifoldSurface, SameConnectivitySharesTheTopology) {
   // The cache was emptied above, so the next build is a new one, shared again from then on.
   const ManifoldSurface Sc = ManifoldSurface::fromGenerator(poly(a));
   EXPECT_EQ(&ManifoldSurface::fromGenerator(poly(b)).topology(), &Sc.topology());
+}
+
+// Concurrent builds (from tasks of a parallel loop, whose own builds run parallel loops too), with the
+// cache on and off: every surface equals the one built alone.
+TEST(ManifoldSurface, ConcurrentTopologyBuildsAgree) {
+  const std::vector<PolygonMesh> meshes = {genus1Mesh(), genus2Mesh(), cubeMesh()};
+  std::vector<ManifoldSurface> alone;
+  for (const PolygonMesh& m : meshes) alone.push_back(ManifoldSurface::fromGenerator(poly(m)));
+  for (std::size_t capacity : {std::size_t(0), std::size_t(8)}) {
+    setSurfaceTopologyCacheCapacity(capacity);
+    std::vector<double> worst(12, -1.0);
+    tbb::parallel_for(0, 12, [&](int k) {
+      const int which = k % 3;
+      const ManifoldSurface S = ManifoldSurface::fromGenerator(poly(meshes[which]));
+      worst[k] = (S.controlPoints() - alone[which].controlPoints()).cwiseAbs().maxCoeff();
+    });
+    for (int k = 0; k < 12; ++k) EXPECT_EQ(worst[k], 0.0) << "capacity " << capacity << ", task " << k;
+  }
+  setSurfaceTopologyCacheCapacity(8);
 }
 
 TEST(ManifoldSurface, RejectsBadOptions) {
