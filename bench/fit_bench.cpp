@@ -31,7 +31,7 @@ const std::string kData = std::string(CARPUS_SHARED_DATA_DIR) + "/manske-carpal/
 
 void forgetTopologies() {
   setSurfaceTopologyCacheCapacity(0);
-  setSurfaceTopologyCacheCapacity(8);
+  setSurfaceTopologyCacheCapacity(kSurfaceTopologyCacheCapacity);
 }
 
 void report(benchmark::State& state, const FitResult& r, Eigen::Index points) {

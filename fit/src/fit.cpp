@@ -1184,12 +1184,12 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
     bool converged = false;
     int patchesFitted = 0;
     SolveCache solveCache;  // the pattern and symbolic factorisation, shared by the level's iterations
-    // Chord steps (FitOptions::chordSteps): chordTaken = this iteration's step was one; fullStep = the
-    // step is taken again as a full solve (a level-2 chord step that made the fit worse).
-    bool fullStep = false, chordTaken = false;
+    // Chord steps (FitOptions::chordSteps): fullStep = the step is taken again as a full solve (a
+    // level-2 chord step that made the fit worse).
+    bool fullStep = false;
     double lastChange = std::numeric_limits<double>::infinity();  // the last accepted step's, relative
     for (it = 1; it <= o.maxIterations; ++it) {
-      chordTaken = false;
+      bool chordTaken = false;  // this iteration's step was a chord step
       const ManifoldSurface before = S;  // the step is undone if it makes the fit worse
       const Projection projectionBefore = P;
       // Robust weights from level 2 on: at level 1 large residuals are misfit of the coarse shape,
@@ -1298,7 +1298,6 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
                            chordStep(rows, *normals, tau, *weights, *target, reg, freeIndex, nFree, X, solveCache, rr);
         if (!chord && (nFree == 0 || !solveLevel(rows, *feet, *normals, tau, *weights, *target, reg, mu, freeIndex, nFree, X,
                                       solveCache, rr))) {
-          chordTaken = false;
           res.status = Status::NumericalIssue;
           res.message = "level " + std::to_string(level) + ": the least-squares system could not be solved";
           break;
@@ -1316,14 +1315,15 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
         res.message = "level " + std::to_string(level) + ": non-finite distances";
         break;
       }
-      if (now > prevRms * (1 + 1e-9) && chordTaken && level == 2) {
+      const bool worse = now > prevRms * (1 + 1e-9);
+      if (worse && chordTaken && level == 2) {
         S = before;
         P = projectionBefore;
         fullStep = true;
         --it;  // the same iteration again, as a full solve (the weights come out the same from P)
         continue;
       }
-      if (now > prevRms * (1 + 1e-9)) {
+      if (worse) {
         // Worse than before (e.g. a fold pulled by re-weighted data): keep the previous surface and
         // end this level.
         S = before;

@@ -166,7 +166,7 @@ struct TopologyKey {
 struct TopologyCache {
   std::mutex mutex;
   std::list<std::pair<TopologyKey, std::shared_ptr<const SurfaceTopology>>> entries;  // most recent first
-  std::size_t capacity = 8;
+  std::size_t capacity = kSurfaceTopologyCacheCapacity;
 };
 
 TopologyCache& topologyCache() {
@@ -188,19 +188,23 @@ std::shared_ptr<const SurfaceTopology> buildSurfaceTopology(const PolyhedronTopo
   const SurfaceOptions o = resolveOptions(options);
   TopologyCache& c = topologyCache();
   TopologyKey key{generator.nVertices(), generator.faces(), o};
-  {
-    std::lock_guard<std::mutex> lock(c.mutex);
+  // The kept topology of `key` (moved to the front), or none. Call with the lock held.
+  auto find = [&]() -> std::shared_ptr<const SurfaceTopology> {
     for (auto it = c.entries.begin(); it != c.entries.end(); ++it)
       if (it->first == key) {
         c.entries.splice(c.entries.begin(), c.entries, it);
         return it->second;
       }
+    return nullptr;
+  };
+  {
+    std::lock_guard<std::mutex> lock(c.mutex);
+    if (auto kept = find()) return kept;
   }
   // Never under the lock: the build's parallel loops may run another task that builds a topology.
   std::shared_ptr<const SurfaceTopology> built = buildTopologyUncached(generator, o);
   std::lock_guard<std::mutex> lock(c.mutex);
-  for (auto it = c.entries.begin(); it != c.entries.end(); ++it)
-    if (it->first == key) return it->second;  // another thread was first
+  if (auto kept = find()) return kept;  // another thread was first
   if (c.capacity == 0) return built;
   c.entries.emplace_front(std::move(key), built);
   while (c.entries.size() > c.capacity) c.entries.pop_back();

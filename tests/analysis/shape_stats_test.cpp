@@ -609,7 +609,7 @@ TEST(ShapeStatistics, BadInputNamesTheSubject) {
   // topology cache off, as in another process): accepted.
   carpus::setSurfaceTopologyCacheCapacity(0);
   const ManifoldSurface reread = carpus::parseSurface(carpus::formatSurface(subjects[3]), "d.surface");
-  carpus::setSurfaceTopologyCacheCapacity(8);
+  carpus::setSurfaceTopologyCacheCapacity(carpus::kSurfaceTopologyCacheCapacity);
   ASSERT_NE(reread.sharedTopology(), subjects[3].sharedTopology());
   q = p;
   q[3] = &reread;

@@ -374,7 +374,7 @@ TEST(ManifoldSurface, SameConnectivitySharesTheTopology) {
   EXPECT_EQ(&Sa.topology(), &Sb.topology());
   setSurfaceTopologyCacheCapacity(0);
   const ManifoldSurface fresh = ManifoldSurface::fromGenerator(poly(b));
-  setSurfaceTopologyCacheCapacity(8);
+  setSurfaceTopologyCacheCapacity(kSurfaceTopologyCacheCapacity);
   EXPECT_NE(&fresh.topology(), &Sb.topology());
   double worst = 0;
   for (const SurfacePoint& p : randomPoints(Sb.nQuads(), 200, 7))
@@ -397,7 +397,7 @@ TEST(ManifoldSurface, ConcurrentTopologyBuildsAgree) {
   const std::vector<PolygonMesh> meshes = {genus1Mesh(), genus2Mesh(), cubeMesh()};
   std::vector<ManifoldSurface> alone;
   for (const PolygonMesh& m : meshes) alone.push_back(ManifoldSurface::fromGenerator(poly(m)));
-  for (std::size_t capacity : {std::size_t(0), std::size_t(8)}) {
+  for (std::size_t capacity : {std::size_t(0), kSurfaceTopologyCacheCapacity}) {
     setSurfaceTopologyCacheCapacity(capacity);
     std::vector<double> worst(12, -1.0);
     tbb::parallel_for(0, 12, [&](int k) {
@@ -407,7 +407,7 @@ TEST(ManifoldSurface, ConcurrentTopologyBuildsAgree) {
     });
     for (int k = 0; k < 12; ++k) EXPECT_EQ(worst[k], 0.0) << "capacity " << capacity << ", task " << k;
   }
-  setSurfaceTopologyCacheCapacity(8);
+  setSurfaceTopologyCacheCapacity(kSurfaceTopologyCacheCapacity);
 }
 
 TEST(ManifoldSurface, RejectsBadOptions) {

@@ -59,8 +59,12 @@ Eigen::MatrixXd controlGridThinPlate(int m);
 std::shared_ptr<const SurfaceTopology> buildSurfaceTopology(const PolyhedronTopology& generator,
                                                             const SurfaceOptions& options = {});
 
-/// How many topologies buildSurfaceTopology keeps (default 8, about 5 MB each for a carpal generator
-/// refined twice); 0 = none (every call builds). Surfaces keep their own topology alive regardless.
+/// How many topologies buildSurfaceTopology keeps by default (about 5 MB each for a carpal generator
+/// refined twice).
+inline constexpr std::size_t kSurfaceTopologyCacheCapacity = 8;
+
+/// How many topologies buildSurfaceTopology keeps; 0 = none (every call builds; setting 0 also empties
+/// the cache). Surfaces keep their own topology alive regardless.
 void setSurfaceTopologyCacheCapacity(std::size_t entries);
 
 /// Position and derivatives at a surface point, with respect to the local coordinates (x, y) of the
