@@ -267,6 +267,11 @@ struct Refined {
 
 constexpr int kMaxRegions = 256;
 constexpr double kMergeParam = 2e-4;
+// The same after the first step, wider: a Newton step of a positive definite model that lands within
+// 2e-3 quad units (~0.01 mm on these bones' quads) of a converged foot has a start in that foot's
+// quadratic basin (the next step would land within ~1e-5); a second minimum that close would need a
+// bump of the cubic patches on a scale far below their knot spacing.
+constexpr double kMergeParamFirstStep = 2e-3;
 
 struct SurfaceQuery::Impl {
   ManifoldSurface surface;
@@ -390,13 +395,14 @@ struct SurfaceQuery::Impl {
         if (an > 0.97) wn *= 0.97 / an;
         return atlas.fromChart(v, wn);
       };
-      // Merging into an already refined region `into`: when one of the first two Newton steps of a
-      // positive definite model lands within kMergeParam (quad units, well under 1e-3 mm) of its
-      // converged foot, this start is in that basin and would end there: `into` is returned without
-      // the remaining iterations.
+      // Merging into an already refined region `into`: when the first Newton step of a positive
+      // definite model lands within kMergeParamFirstStep of its converged foot, or the second within
+      // kMergeParam (quad units, well under 1e-3 mm), this start is in that basin and would end
+      // there: `into` is returned without the remaining iterations.
       if (into && positive && !alongBoundary && it <= 2) {
         const SurfacePoint pn = moveTo(step);
-        if (pn.quad == into->p.quad && std::abs(pn.s - into->p.s) < kMergeParam && std::abs(pn.t - into->p.t) < kMergeParam)
+        const double merge = it == 1 ? kMergeParamFirstStep : kMergeParam;
+        if (pn.quad == into->p.quad && std::abs(pn.s - into->p.s) < merge && std::abs(pn.t - into->p.t) < merge)
           return *into;
       }
       if (positive && !alongBoundary && len < 0.05) {
