@@ -88,7 +88,7 @@ TEST(JointSpaceWarm, WarmStartsGiveTheColdAnswersOnAWristSample) {
   ASSERT_EQ(c.results.size(), w1.results.size());
   // The cold search refines one region per cluster of candidates within two tessellation cells; on
   // these fitted bones it misses the global foot at a few samples where the distance is nearly flat
-  // over such a cluster (measured: 20 of 46k, by up to 0.024 mm; docs/closest_point.md). A warm query refines the seed's
+  // over such a cluster (measured: 12 of 46k, by up to 0.018 mm; docs/closest_point.md). A warm query refines the seed's
   // region on top of the cold candidates, so it is never farther than the cold answer and is closer
   // exactly there. Everywhere else both agree to 1e-9 mm.
   double maxDistance = 0, maxClosest = 0, maxArea = 0, maxPair = 0, maxThreshold = 0, maxGain = 0;
