@@ -227,6 +227,13 @@ struct SolveCache {
   bool factored = false;  // the solver holds the factor of the last full solve (free DOFs as freeIndex, b)
 };
 
+// The scalar slot of free DOF f's coordinate c in a level's vectors: x, y and z of a DOF are three
+// consecutive rows of one column when they couple (point-to-plane), one row of three columns otherwise.
+inline double& dofSlot(Eigen::MatrixXd& M, bool coupled, int f, int c) { return coupled ? M(3 * f + c, 0) : M(f, c); }
+inline double dofSlot(const Eigen::MatrixXd& M, bool coupled, int f, int c) {
+  return coupled ? M(3 * f + c, 0) : M(f, c);
+}
+
 // Weighted, regularised, damped least squares of one level, assembled quad by quad.
 //
 // Each data point r gives the linear map S(p_r) = sum_i a_ri x_i over the free DOFs x_i (points in
@@ -430,10 +437,7 @@ bool solveLevel(const std::vector<SparseWeights>& rows, const std::vector<Surfac
       const int K = static_cast<int>(cols.size());
       if (K == 0) continue;
       for (int il = 0; il < K; ++il) {
-        if (coupled)
-          for (int c = 0; c < 3; ++c) rhs(3 * cols[il] + c, 0) += B.rhs(il, c);
-        else
-          rhs.row(cols[il]) += B.rhs.row(il);
+        for (int c = 0; c < 3; ++c) dofSlot(rhs, coupled, cols[il], c) += B.rhs(il, c);
       }
       for (int jl = 0; jl < K; ++jl) {
         const int j = cols[jl];
@@ -464,7 +468,7 @@ bool solveLevel(const std::vector<SparseWeights>& rows, const std::vector<Surfac
         double* v = &vals[static_cast<std::size_t>(blockPosition(fi, fj)) * bb];
         for (int c = 0; c < b; ++c) v[c * b + c] += it.value();
       } else {
-        for (int c = 0; c < 3; ++c) (coupled ? rhs(3 * fi + c, 0) : rhs(fi, c)) -= it.value() * X(it.col(), c);
+        for (int c = 0; c < 3; ++c) dofSlot(rhs, coupled, fi, c) -= it.value() * X(it.col(), c);
       }
     }
   // The regulariser's own right-hand side (a target other than zero), per DOF.
@@ -472,7 +476,7 @@ bool solveLevel(const std::vector<SparseWeights>& rows, const std::vector<Surfac
     for (std::size_t i = 0; i < freeIndex.size(); ++i) {
       const int f = freeIndex[i];
       if (f < 0) continue;
-      for (int c = 0; c < 3; ++c) (coupled ? rhs(3 * f + c, 0) : rhs(f, c)) += (*regRhs)(static_cast<Eigen::Index>(i), c);
+      for (int c = 0; c < 3; ++c) dofSlot(rhs, coupled, f, c) += (*regRhs)(static_cast<Eigen::Index>(i), c);
     }
   // The scalar matrix (lower triangle): column b j + c holds rows b i + r of every block (i, j), i >= j,
   // and of the diagonal block (every column has one) the rows r >= c.
@@ -501,7 +505,7 @@ bool solveLevel(const std::vector<SparseWeights>& rows, const std::vector<Surfac
   for (std::size_t i = 0; i < freeIndex.size(); ++i) {
     const int f = freeIndex[i];
     if (f < 0) continue;
-    for (int c = 0; c < 3; ++c) (coupled ? x0(3 * f + c, 0) : x0(f, c)) = X(static_cast<Eigen::Index>(i), c);
+    for (int c = 0; c < 3; ++c) dofSlot(x0, coupled, f, c) = X(static_cast<Eigen::Index>(i), c);
   }
   const double meanDiag = dim ? N.diagonal().sum() / static_cast<double>(dim) : 1.0;
   const double damp = std::max(mu * meanDiag, 1e-12 * meanDiag + 1e-300);
@@ -533,7 +537,7 @@ bool solveLevel(const std::vector<SparseWeights>& rows, const std::vector<Surfac
   for (std::size_t i = 0; i < freeIndex.size(); ++i) {
     const int f = freeIndex[i];
     if (f < 0) continue;
-    for (int c = 0; c < 3; ++c) X(static_cast<Eigen::Index>(i), c) = coupled ? x(3 * f + c, 0) : x(f, c);
+    for (int c = 0; c < 3; ++c) X(static_cast<Eigen::Index>(i), c) = dofSlot(x, coupled, f, c);
   }
   return true;
 }
@@ -554,10 +558,7 @@ bool chordStep(const std::vector<SparseWeights>& rows, const Eigen::MatrixX3d& n
   const Eigen::Index dim = static_cast<Eigen::Index>(b) * nFree;
   Eigen::MatrixXd g = Eigen::MatrixXd::Zero(dim, coupled ? 1 : 3);
   auto add = [&](int f, const Eigen::RowVector3d& v) {
-    if (coupled)
-      for (int c = 0; c < 3; ++c) g(3 * f + c, 0) += v[c];
-    else
-      g.row(f) += v;
+    for (int c = 0; c < 3; ++c) dofSlot(g, coupled, f, c) += v[c];
   };
   const Eigen::Index n = static_cast<Eigen::Index>(rows.size());
   for (Eigen::Index r = 0; r < n; ++r) {
@@ -583,7 +584,7 @@ bool chordStep(const std::vector<SparseWeights>& rows, const Eigen::MatrixX3d& n
   for (std::size_t i = 0; i < freeIndex.size(); ++i) {
     const int f = freeIndex[i];
     if (f < 0) continue;
-    for (int c = 0; c < 3; ++c) X(static_cast<Eigen::Index>(i), c) -= coupled ? step(3 * f + c, 0) : step(f, c);
+    for (int c = 0; c < 3; ++c) X(static_cast<Eigen::Index>(i), c) -= dofSlot(step, coupled, f, c);
   }
   return true;
 }
