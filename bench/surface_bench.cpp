@@ -79,6 +79,30 @@ void BM_ControlPointWeights(benchmark::State& state) {
   state.SetItemsProcessed(state.iterations());
 }
 
+// The fit's level-2 and level-1 rows: a surface point as a linear combination of the manifold
+// polyhedron's (generator's) vertices.
+void BM_ManifoldVertexWeights(benchmark::State& state) {
+  const ManifoldSurface& S = surface();
+  const auto& P = points();
+  std::size_t i = 0;
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(S.manifoldVertexWeights(P[i]));
+    i = (i + 1) & (P.size() - 1);
+  }
+  state.SetItemsProcessed(state.iterations());
+}
+
+void BM_GeneratorVertexWeights(benchmark::State& state) {
+  const ManifoldSurface& S = surface();
+  const auto& P = points();
+  std::size_t i = 0;
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(S.generatorVertexWeights(P[i]));
+    i = (i + 1) & (P.size() - 1);
+  }
+  state.SetItemsProcessed(state.iterations());
+}
+
 }  // namespace
 
 BENCHMARK(BM_BuildDefaultSurface)->Unit(benchmark::kMillisecond);
@@ -86,4 +110,6 @@ BENCHMARK(BM_Position);
 BENCHMARK(BM_PositionFirstDerivatives);
 BENCHMARK(BM_PositionSecondDerivatives);
 BENCHMARK(BM_ControlPointWeights);
+BENCHMARK(BM_ManifoldVertexWeights);
+BENCHMARK(BM_GeneratorVertexWeights);
 BENCHMARK_MAIN();

@@ -233,6 +233,7 @@ std::shared_ptr<const SurfaceTopology> buildTopologyUncached(const PolyhedronTop
   const int nCharts = topo->atlas.nCharts();
   topo->patchOperator.resize(nCharts);
   topo->patchColumns.resize(nCharts);
+  topo->patchBlockColumn.resize(nCharts);
   const double fitRadius = 1.0;
 
   tbb::parallel_for(0, nCharts, [&](int v) {
@@ -281,6 +282,18 @@ std::shared_ptr<const SurfaceTopology> buildTopologyUncached(const PolyhedronTop
     const double lambda = std::max(o.smoothing, 1e-12) * std::max(1, ns) / nc;
     Eigen::MatrixXd N = A.transpose() * A + lambda * TP;
     topo->patchOperator[v] = N.ldlt().solve(A.transpose() * L);
+    const Eigen::MatrixXd& F = topo->patchOperator[v];
+    const int spans = m - o.degree;
+    std::vector<char>& inBlock = topo->patchBlockColumn[v];
+    inBlock.assign(static_cast<std::size_t>(spans * spans) * cols.size(), 0);
+    for (int iu = 0; iu < spans; ++iu)
+      for (int iv = 0; iv < spans; ++iv)
+        for (std::size_t c = 0; c < cols.size(); ++c) {
+          bool any = false;
+          for (int a = 0; a <= o.degree; ++a)
+            for (int b = 0; b <= o.degree; ++b) any = any || F((iu + a) * m + iv + b, static_cast<Eigen::Index>(c)) != 0.0;
+          inBlock[static_cast<std::size_t>(iu * spans + iv) * cols.size() + c] = any;
+        }
     topo->patchColumns[v] = std::move(cols);
   });
   return topo;
@@ -711,6 +724,40 @@ struct WeightAccumulator {
 
 }  // namespace
 
+namespace {
+
+// Four columns of a patch operator at a time (column-major, `rows` per column; `block` points at the
+// weighted block's first entry in column 0): sum_a Nu[a] sum_b Nv[b] F((iu + a) m + iv + b, c), each
+// column's sums in the same order as one column alone (the same bits), but four independent chains
+// instead of one latency-bound chain. Column c is added when inBlock[c] (F has a non-zero on the
+// block). Returns the number of columns done (a multiple of 4).
+template <int P>
+std::size_t contractColumns(const double* block, Eigen::Index rows, int m, int deg, const double* Nu, const double* Nv,
+                            double wk, const int* cols, const char* inBlock, std::size_t nCols,
+                            WeightAccumulator& acc) {
+  const int d = P >= 0 ? P : deg;
+  const std::size_t stride = static_cast<std::size_t>(rows);
+  std::size_t c = 0;
+  for (; c + 4 <= nCols; c += 4) {
+    const double* f0 = block + c * stride;
+    double sum[4] = {0, 0, 0, 0};
+    for (int a = 0; a <= d; ++a) {
+      const double* f = f0 + a * m;
+      double row[4] = {0, 0, 0, 0};
+      for (int b = 0; b <= d; ++b) {
+        const double nv = Nv[b];
+        for (int j = 0; j < 4; ++j) row[j] += nv * f[j * stride + b];
+      }
+      for (int j = 0; j < 4; ++j) sum[j] += Nu[a] * row[j];
+    }
+    for (int j = 0; j < 4; ++j)
+      if (inBlock[c + j]) acc.add(cols[c + j], wk * sum[j]);
+  }
+  return c;
+}
+
+}  // namespace
+
 SparseWeights ManifoldSurface::manifoldVertexWeights(const SurfacePoint& p) const {
   // The control-point weights of each active chart (its blend share times the tensor-product basis
   // on a (degree + 1)^2 block of its grid) through that chart's patch operator F (grid^2 x its
@@ -732,20 +779,24 @@ SparseWeights ManifoldSurface::manifoldVertexWeights(const SurfacePoint& p) cons
     const int iv = basis.evaluate(sh.w[k].imag(), Nv);
     const Eigen::MatrixXd& F = topology_->patchOperator[chart];
     const auto& cols = topology_->patchColumns[chart];
-    for (std::size_t c = 0; c < cols.size(); ++c) {
-      const double* col = F.data() + static_cast<std::size_t>(c) * static_cast<std::size_t>(F.rows());
+    const std::size_t nCols = cols.size();
+    const double* block = F.data() + static_cast<std::size_t>(iu * m + iv);
+    const char* inBlock =
+        topology_->patchBlockColumn[chart].data() + static_cast<std::size_t>(iu * (m - deg) + iv) * nCols;
+    const std::size_t c4 =
+        deg == 3 ? contractColumns<3>(block, F.rows(), m, deg, Nu, Nv, wk, cols.data(), inBlock, nCols, acc)
+                 : contractColumns<-1>(block, F.rows(), m, deg, Nu, Nv, wk, cols.data(), inBlock, nCols, acc);
+    for (std::size_t c = c4; c < nCols; ++c) {
+      if (!inBlock[c]) continue;
+      const double* col = block + c * static_cast<std::size_t>(F.rows());
       double sum = 0;
-      bool nonZero = false;
       for (int a = 0; a <= deg; ++a) {
-        const double* f = col + (iu + a) * m + iv;
+        const double* f = col + a * m;
         double row = 0;
-        for (int b = 0; b <= deg; ++b) {
-          row += Nv[b] * f[b];
-          nonZero = nonZero || f[b] != 0.0;
-        }
+        for (int b = 0; b <= deg; ++b) row += Nv[b] * f[b];
         sum += Nu[a] * row;
       }
-      if (nonZero) acc.add(cols[c], wk * sum);
+      acc.add(cols[c], wk * sum);
     }
   }
   return acc.take();

@@ -44,6 +44,9 @@ struct SurfaceTopology {
   /// Default patch operator of chart v: control points of v = patchOperator[v] * V_manifold.rows(patchColumns[v]).
   std::vector<Eigen::MatrixXd> patchOperator;
   std::vector<std::vector<int>> patchColumns;
+  /// patchBlockColumn[v][b * patchColumns[v].size() + c]: 1 when column c of patchOperator[v] has a
+  /// non-zero on the (degree + 1)^2 block of control points that knot span b = iu (grid - degree) + iv weights.
+  std::vector<std::vector<char>> patchBlockColumn;
 
   int nControlPerPatch() const { return options.grid * options.grid; }
   int nControlPoints() const { return atlas.nCharts() * nControlPerPatch(); }
