@@ -13,16 +13,17 @@ struct BSplineBasis1D {
   int degree = 3;
   int nControl = 5;
   double h = 1.0;
+  double ih = 1.0;  ///< 1 / h = (m - p) / 2, exact: the evaluation multiplies instead of dividing
 
   BSplineBasis1D() = default;
-  BSplineBasis1D(int p, int m) : degree(p), nControl(m), h(2.0 / (m - p)) {}
+  BSplineBasis1D(int p, int m) : degree(p), nControl(m), h(2.0 / (m - p)), ih(0.5 * (m - p)) {}
 
   /// Values (and optionally first/second derivatives w.r.t. u) of the degree+1 basis functions
   /// non-zero at u; returns the index of the first one. u is clamped to [-1, 1].
   int evaluate(double u, double* N, double* dN = nullptr, double* ddN = nullptr) const {
     const int p = degree;
     const int nSpans = nControl - p;
-    const double y = (std::clamp(u, -1.0, 1.0) + 1.0) / h;  // >= 0, so truncation is floor
+    const double y = (std::clamp(u, -1.0, 1.0) + 1.0) * ih;  // >= 0, so truncation is floor
     const int span = std::min(nSpans - 1, static_cast<int>(y));
     const double x = y - span;
     if (p == 3) {  // closed form of the uniform cubic basis
@@ -33,14 +34,13 @@ struct BSplineBasis1D {
       N[2] = (-3 * x3 + 3 * x2 + 3 * x + 1) * sixth;
       N[3] = x3 * sixth;
       if (dN) {
-        const double ih = 1.0 / h;
         dN[0] = -0.5 * omx * omx * ih;
         dN[1] = (1.5 * x2 - 2 * x) * ih;
         dN[2] = (-1.5 * x2 + x + 0.5) * ih;
         dN[3] = 0.5 * x2 * ih;
       }
       if (ddN) {
-        const double ih2 = 1.0 / (h * h);
+        const double ih2 = ih * ih;
         ddN[0] = omx * ih2;
         ddN[1] = (3 * x - 2) * ih2;
         ddN[2] = (1 - 3 * x) * ih2;
@@ -63,7 +63,7 @@ struct BSplineBasis1D {
       for (int a = 0; a <= p; ++a) {
         const double left = (p >= 1 && a >= 1) ? table[p - 1][a - 1] : 0.0;
         const double right = (p >= 1 && a <= p - 1) ? table[p - 1][a] : 0.0;
-        dN[a] = p >= 1 ? (left - right) / h : 0.0;
+        dN[a] = p >= 1 ? (left - right) * ih : 0.0;
       }
     }
     if (ddN) {
@@ -73,7 +73,7 @@ struct BSplineBasis1D {
           continue;
         }
         auto at = [&](int i) { return (i >= 0 && i <= p - 2) ? table[p - 2][i] : 0.0; };
-        ddN[a] = (at(a - 2) - 2.0 * at(a - 1) + at(a)) / (h * h);
+        ddN[a] = (at(a - 2) - 2.0 * at(a - 1) + at(a)) * (ih * ih);
       }
     }
     return span;
