@@ -12,11 +12,10 @@ constexpr int kMaxDegree = 9;
 struct BSplineBasis1D {
   int degree = 3;
   int nControl = 5;
-  double h = 1.0;
-  double ih = 1.0;  ///< 1 / h = (m - p) / 2, exact: the evaluation multiplies instead of dividing
+  double ih = 1.0;  ///< inverse knot spacing (m - p) / 2 (exact; the spacing 2 / (m - p) often is not)
 
   BSplineBasis1D() = default;
-  BSplineBasis1D(int p, int m) : degree(p), nControl(m), h(2.0 / (m - p)), ih(0.5 * (m - p)) {}
+  BSplineBasis1D(int p, int m) : degree(p), nControl(m), ih(0.5 * (m - p)) {}
 
   /// Values (and optionally first/second derivatives w.r.t. u) of the degree+1 basis functions
   /// non-zero at u; returns the index of the first one. u is clamped to [-1, 1].

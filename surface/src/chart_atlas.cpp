@@ -1,7 +1,6 @@
 #include "carpus/surface/chart_atlas.h"
 
 #include <algorithm>
-#include <array>
 #include <cmath>
 
 #include "carpus/surface/error.h"
@@ -24,13 +23,14 @@ const Complex kBeta[4] = {{0, 0}, {0, 1}, {1, 1}, {1, 0}};
 
 }  // namespace
 
-BlendFunction::BlendFunction(int k, double r0, double r1) : k_(k), r0_(r0), r1_(r1) {
+BlendFunction::BlendFunction(int k, double r0, double r1) : k_(k), r0_(r0), r1_(r1), invWidth_(1.0 / (r1 - r0)) {
   if (k < 1) CARPUS_THROW_INPUT("blend continuity k must be >= 1 (or infinity), got ", k);
   if (k != kSmoothInfinity && k > 20) CARPUS_THROW_INPUT("blend continuity k must be <= 20 or infinity, got ", k);
   if (!(r0 > 0 && r0 < r1 && r1 <= 1))
     CARPUS_THROW_INPUT("blend radii need 0 < r0 < r1 <= 1, got r0 = ", r0, ", r1 = ", r1);
   if (k != kSmoothInfinity) {
     // h_k(x) = x^(k+1) sum_j C(k+j, j) (1-x)^j; store C(k+j, j).
+    c_ = (2 * k + 1) * binomial(2 * k, k);
     smoothstep_.resize(k + 1);
     for (int j = 0; j <= k; ++j) smoothstep_[j] = binomial(k + j, j);
     if (k <= 6) {
@@ -71,20 +71,16 @@ double BlendFunction::evaluate(double r, double* d1, double* d2) const {
   const double x = (r - r0_) / width;
   if (k_ != kSmoothInfinity) {
     // b = 1 - h(x); h'(x) = c x^k (1-x)^k with c = (2k+1) C(2k, k); h''(x) = c k x^(k-1) (1-x)^(k-1) (1 - 2x).
-    // c tabulated once, no divisions beyond x and 1 / width (the evaluation hot path calls this per chart).
-    static const std::array<double, 21> kC = [] {
-      std::array<double, 21> t{};
-      for (int j = 0; j <= 20; ++j) t[j] = (2 * j + 1) * binomial(2 * j, j);
-      return t;
-    }();
+    // c and 1 / width kept by the constructor: no division beyond x (the evaluation hot path calls
+    // this per chart).
     const double y = 1.0 - x;
     double xk1 = 1, yk1 = 1;  // x^(k-1), (1-x)^(k-1)
     for (int i = 1; i < k_; ++i) {
       xk1 *= x;
       yk1 *= y;
     }
-    const double c = kC[k_];
-    const double iw = 1.0 / width;
+    const double c = c_;
+    const double iw = invWidth_;
     if (d1) *d1 = -c * (xk1 * x) * (yk1 * y) * iw;
     if (d2) *d2 = -c * k_ * (xk1 * yk1) * (1.0 - 2.0 * x) * (iw * iw);
     if (!horner_.empty()) {  // value(r) with the x above

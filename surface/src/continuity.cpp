@@ -42,9 +42,9 @@ Jet blendJet(const BlendFunction& B, const Jet& r) {
 int basisJet(const detail::BSplineBasis1D& B, const Jet& u, std::vector<Jet>& N) {
   const int p = B.degree;
   const int nSpans = B.nControl - p;
-  const double y0 = (std::clamp(u.value(), -1.0, 1.0) + 1.0) / B.h;
+  const double y0 = (std::clamp(u.value(), -1.0, 1.0) + 1.0) * B.ih;  // as BSplineBasis1D::evaluate
   const int span = std::min(nSpans - 1, std::max(0, static_cast<int>(std::floor(y0))));
-  const Jet x = (u + 1.0) / B.h - static_cast<double>(span);
+  const Jet x = (u + 1.0) * B.ih - static_cast<double>(span);
   std::vector<Jet> prev(1, Jet::constant(1.0, u.order())), cur;
   for (int d = 1; d <= p; ++d) {
     cur.assign(d + 1, Jet::constant(0.0, u.order()));

@@ -57,6 +57,8 @@ class BlendFunction {
  private:
   int k_;
   double r0_, r1_;
+  double invWidth_;  ///< 1 / (r1 - r0)
+  double c_ = 0;     ///< (2k + 1) C(2k, k): h'(x) = c x^k (1 - x)^k (finite k)
   std::vector<double> smoothstep_;  ///< C(k + j, j), j = 0..k (finite k)
   std::vector<double> horner_;      ///< monomial coefficients of h_k(x) for k <= 6
   double slowValue(double x) const;
