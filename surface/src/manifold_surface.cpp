@@ -24,16 +24,9 @@ struct Holo {
   Complex w, d1, d2;
 };
 
-// w, dw/dzeta, d2w/dzeta2 for zeta = s + i t.
-Holo cornerHolo(const CornerMap& c, double s, double t) {
-  const Complex z = c.cornerCoordinate(s, t);
+// cornerHolo away from exponent 1 (an extraordinary vertex's chart): w = rotation z^e.
+[[gnu::noinline]] Holo cornerHoloPower(const CornerMap& c, Complex z) {
   Holo h;
-  if (c.exponent == 1.0) {
-    h.w = c.rotation * z;
-    h.d1 = c.rotation * c.alpha;
-    h.d2 = Complex(0, 0);
-    return h;
-  }
   h.w = c.chartCoordinate(z);
   if (absFast(z) == 0.0) {  // chart centre: (s, t) is singular here; report zero derivatives
     h.d1 = h.d2 = Complex(0, 0);
@@ -43,6 +36,18 @@ Holo cornerHolo(const CornerMap& c, double s, double t) {
   const Complex wz = h.w * c.alpha / z;  // w alpha / z
   h.d1 = e * wz;
   h.d2 = (e * (e - 1.0)) * wz * (c.alpha / z);
+  return h;
+}
+
+// w, dw/dzeta, d2w/dzeta2 for zeta = s + i t. The regular vertex's affine map inline, the power map
+// out of line.
+[[gnu::always_inline]] inline Holo cornerHolo(const CornerMap& c, double s, double t) {
+  const Complex z = c.cornerCoordinate(s, t);
+  if (c.exponent != 1.0) return cornerHoloPower(c, z);
+  Holo h;
+  h.w = c.rotation * z;
+  h.d1 = c.rotation * c.alpha;
+  h.d2 = Complex(0, 0);
   return h;
 }
 
@@ -69,7 +74,7 @@ inline Chain<T> chainRule(const Holo& h, const T& fu, const T& fv, const T& fuu,
 
 // chainRule when d2w/dzeta2 = 0 (w affine in the base coordinates).
 template <typename T>
-inline Chain<T> chainRuleAffine(const Holo& h, const T& fu, const T& fv, const T& fuu, const T& fuv, const T& fvv) {
+[[gnu::always_inline]] inline Chain<T> chainRuleAffine(const Holo& h, const T& fu, const T& fv, const T& fuu, const T& fuv, const T& fvv) {
   const double ax = h.d1.real(), ay = h.d1.imag();
   const double bx = -h.d1.imag(), by = h.d1.real();
   Chain<T> r;
@@ -219,7 +224,7 @@ std::shared_ptr<const SurfaceTopology> buildTopologyUncached(const PolyhedronTop
   BlendFunction blend(o.k, o.blendInner, o.blendOuter);
   ChartAtlas atlas(refined.topology, blend);
   auto topo = std::make_shared<SurfaceTopology>(
-      SurfaceTopology{o, generator, refined.topology, std::move(refined.matrix), std::move(atlas), {}, {}});
+      SurfaceTopology{o, generator, refined.topology, std::move(refined.matrix), std::move(atlas), {}, {}, {}});
 
   const PolyhedronTopology& M = topo->manifold;
   const LimitSamples samples = sampleLimitSurface(M, o.limitDepth);
