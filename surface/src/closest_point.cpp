@@ -684,28 +684,50 @@ SurfaceQuery::SurfaceQuery(const ManifoldSurface& surface, const SurfaceQueryOpt
   // (its max times the safety factor is tessellationError()), and the two one-sided bounds the
   // candidate culling uses, each an upper bound at the sample: dist(S(s, t), triangle f) and
   // dist(T(s, t), S) <= |T(s, t) - S(s, t)|.
+  // Quad by quad: a quad's triangles share their inner edges, so an edge midpoint's S is evaluated
+  // once per quad (kept by its (s, t) on the half-step grid; both triangles compute the same (s, t)
+  // bits, 0.5 a + 0.5 b of the edge's ends): 7 -> 5.75 evaluations per triangle at resolution 4.
   std::vector<double> errs(nT, 0.0), errST(nT, 0.0), errTS(nT, 0.0);
-  tbb::parallel_for(0, nT, [&](int f) {
-    const auto& c = I.triangleCoords[f];
-    const int* t = &I.triangles[3 * static_cast<std::size_t>(f)];
-    const int quad = I.tess.triangleQuad[f];
-    double e = 0, eST = 0, eTS = 0;
+  const int trianglesPerQuad = 2 * N * N, half = 2 * N + 1;
+  tbb::parallel_for(0, surface.nQuads(), [&](int q) {
+    thread_local std::vector<Eigen::Vector3d> midS;
+    thread_local std::vector<char> midDone;
+    midS.resize(static_cast<std::size_t>(half) * half);
+    midDone.assign(static_cast<std::size_t>(half) * half, 0);
     static const double B[7][3] = {{1 / 3., 1 / 3., 1 / 3.}, {.5, .5, 0}, {0, .5, .5}, {.5, 0, .5},
                                    {2 / 3., 1 / 6., 1 / 6.}, {1 / 6., 2 / 3., 1 / 6.}, {1 / 6., 1 / 6., 2 / 3.}};
-    const Eigen::Map<const Eigen::Vector3d> va(&I.vertices[3 * t[0]]), vb(&I.vertices[3 * t[1]]),
-        vc(&I.vertices[3 * t[2]]);
-    for (const auto& b : B) {
-      const SurfacePoint p{quad, b[0] * c[0] + b[1] * c[2] + b[2] * c[4], b[0] * c[1] + b[1] * c[3] + b[2] * c[5]};
-      const Eigen::Vector3d y = b[0] * va + b[1] * vb + b[2] * vc;  // T(s, t), centred
-      const Eigen::Vector3d Sp = surface.position(p) - I.centre;
-      const double param = (Sp - y).norm();
-      e = std::max(e, param);
-      eST = std::max(eST, (closestPointOnTriangle(Sp, va, vb, vc) - Sp).norm());
-      eTS = std::max(eTS, param);
+    for (int f = q * trianglesPerQuad; f < (q + 1) * trianglesPerQuad; ++f) {
+      const auto& c = I.triangleCoords[f];
+      const int* t = &I.triangles[3 * static_cast<std::size_t>(f)];
+      const int quad = I.tess.triangleQuad[f];
+      double e = 0, eST = 0, eTS = 0;
+      const Eigen::Map<const Eigen::Vector3d> va(&I.vertices[3 * t[0]]), vb(&I.vertices[3 * t[1]]),
+          vc(&I.vertices[3 * t[2]]);
+      for (int k = 0; k < 7; ++k) {
+        const double* b = B[k];
+        const SurfacePoint p{quad, b[0] * c[0] + b[1] * c[2] + b[2] * c[4], b[0] * c[1] + b[1] * c[3] + b[2] * c[5]};
+        const Eigen::Vector3d y = b[0] * va + b[1] * vb + b[2] * vc;  // T(s, t), centred
+        Eigen::Vector3d Sp;
+        if (k >= 1 && k <= 3 && quad == q) {  // an edge midpoint
+          const std::size_t key = static_cast<std::size_t>(std::lround(p.s * 2 * N)) * half +
+                                  static_cast<std::size_t>(std::lround(p.t * 2 * N));
+          if (!midDone[key]) {
+            midS[key] = surface.position(p) - I.centre;
+            midDone[key] = 1;
+          }
+          Sp = midS[key];
+        } else {
+          Sp = surface.position(p) - I.centre;
+        }
+        const double param = (Sp - y).norm();
+        e = std::max(e, param);
+        eST = std::max(eST, (closestPointOnTriangle(Sp, va, vb, vc) - Sp).norm());
+        eTS = std::max(eTS, param);
+      }
+      errs[f] = e;
+      errST[f] = eST;
+      errTS[f] = eTS;
     }
-    errs[f] = e;
-    errST[f] = eST;
-    errTS[f] = eTS;
   });
   I.tessError = options.errorSafety * (*std::max_element(errs.begin(), errs.end())) + 1e-9 * I.scale;
   {
