@@ -731,34 +731,42 @@ struct WeightAccumulator {
 
 namespace {
 
-// Four columns of a patch operator at a time (column-major, `rows` per column; `block` points at the
-// weighted block's first entry in column 0): sum_a Nu[a] sum_b Nv[b] F((iu + a) m + iv + b, c), each
-// column's sums in the same order as one column alone (the same bits), but four independent chains
-// instead of one latency-bound chain. Column c is added when inBlock[c] (F has a non-zero on the
-// block). Returns the number of columns done (a multiple of 4).
-template <int P>
-std::size_t contractColumns(const double* block, Eigen::Index rows, int m, int deg, const double* Nu, const double* Nv,
-                            double wk, const int* cols, const char* inBlock, std::size_t nCols,
+// W columns of a patch operator at a time from column c0 while W fit (column-major, `rows` per column;
+// `block` points at the weighted block's first entry in column 0): sum_a Nu[a] sum_b Nv[b]
+// F((iu + a) m + iv + b, c), each column's sums in the same order whatever W (the same bits), W
+// independent chains instead of one latency-bound chain. Column c is added when inBlock[c] (F has a
+// non-zero on the block). Returns the first column not done.
+template <int P, int W>
+std::size_t contractColumns(std::size_t c0, const double* block, Eigen::Index rows, int m, int deg, const double* Nu,
+                            const double* Nv, double wk, const int* cols, const char* inBlock, std::size_t nCols,
                             WeightAccumulator& acc) {
   const int d = P >= 0 ? P : deg;
   const std::size_t stride = static_cast<std::size_t>(rows);
-  std::size_t c = 0;
-  for (; c + 4 <= nCols; c += 4) {
+  std::size_t c = c0;
+  for (; c + W <= nCols; c += W) {
     const double* f0 = block + c * stride;
-    double sum[4] = {0, 0, 0, 0};
+    double sum[W] = {};
     for (int a = 0; a <= d; ++a) {
       const double* f = f0 + a * m;
-      double row[4] = {0, 0, 0, 0};
+      double row[W] = {};
       for (int b = 0; b <= d; ++b) {
         const double nv = Nv[b];
-        for (int j = 0; j < 4; ++j) row[j] += nv * f[j * stride + b];
+        for (int j = 0; j < W; ++j) row[j] += nv * f[j * stride + b];
       }
-      for (int j = 0; j < 4; ++j) sum[j] += Nu[a] * row[j];
+      for (int j = 0; j < W; ++j) sum[j] += Nu[a] * row[j];
     }
-    for (int j = 0; j < 4; ++j)
+    for (int j = 0; j < W; ++j)
       if (inBlock[c + j]) acc.add(cols[c + j], wk * sum[j]);
   }
   return c;
+}
+
+// All columns: four at a time, then the rest one by one.
+template <int P>
+void contractAllColumns(const double* block, Eigen::Index rows, int m, int deg, const double* Nu, const double* Nv,
+                        double wk, const int* cols, const char* inBlock, std::size_t nCols, WeightAccumulator& acc) {
+  const std::size_t c = contractColumns<P, 4>(0, block, rows, m, deg, Nu, Nv, wk, cols, inBlock, nCols, acc);
+  contractColumns<P, 1>(c, block, rows, m, deg, Nu, Nv, wk, cols, inBlock, nCols, acc);
 }
 
 }  // namespace
@@ -766,9 +774,10 @@ std::size_t contractColumns(const double* block, Eigen::Index rows, int m, int d
 SparseWeights ManifoldSurface::manifoldVertexWeights(const SurfacePoint& p) const {
   // The control-point weights of each active chart (its blend share times the tensor-product basis
   // on a (degree + 1)^2 block of its grid) through that chart's patch operator F (grid^2 x its
-  // columns, column-major): per column one contiguous dot product over the block, then one add per
-  // column into the accumulator, instead of one per (control point, column). A column is listed when
-  // F has a non-zero in the block, as when the control-point weights were scattered one by one.
+  // columns, column-major): per column one dot product over the block (contractColumns), then one add
+  // per column into the accumulator, instead of one per (control point, column). A column is listed
+  // when F has a non-zero in the block (patchBlockColumn), as when the control-point weights were
+  // scattered one by one.
   const ChartAtlas& atlas = topology_->atlas;
   const int m = topology_->options.grid, deg = topology_->options.degree;
   const BSplineBasis1D basis(deg, m);
@@ -788,21 +797,10 @@ SparseWeights ManifoldSurface::manifoldVertexWeights(const SurfacePoint& p) cons
     const double* block = F.data() + static_cast<std::size_t>(iu * m + iv);
     const char* inBlock =
         topology_->patchBlockColumn[chart].data() + static_cast<std::size_t>(iu * (m - deg) + iv) * nCols;
-    const std::size_t c4 =
-        deg == 3 ? contractColumns<3>(block, F.rows(), m, deg, Nu, Nv, wk, cols.data(), inBlock, nCols, acc)
-                 : contractColumns<-1>(block, F.rows(), m, deg, Nu, Nv, wk, cols.data(), inBlock, nCols, acc);
-    for (std::size_t c = c4; c < nCols; ++c) {
-      if (!inBlock[c]) continue;
-      const double* col = block + c * static_cast<std::size_t>(F.rows());
-      double sum = 0;
-      for (int a = 0; a <= deg; ++a) {
-        const double* f = col + a * m;
-        double row = 0;
-        for (int b = 0; b <= deg; ++b) row += Nv[b] * f[b];
-        sum += Nu[a] * row;
-      }
-      acc.add(cols[c], wk * sum);
-    }
+    if (deg == 3)
+      contractAllColumns<3>(block, F.rows(), m, deg, Nu, Nv, wk, cols.data(), inBlock, nCols, acc);
+    else
+      contractAllColumns<-1>(block, F.rows(), m, deg, Nu, Nv, wk, cols.data(), inBlock, nCols, acc);
   }
   return acc.take();
 }
