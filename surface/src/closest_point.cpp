@@ -683,11 +683,11 @@ SurfaceQuery::SurfaceQuery(const ManifoldSurface& surface, const SurfaceQueryOpt
   // Tessellation error, sampled at 7 points inside every triangle: the parametric |S(s, t) - T(s, t)|
   // (its max times the safety factor is tessellationError()), and the two one-sided bounds the
   // candidate culling uses, each an upper bound at the sample: dist(S(s, t), triangle f) and
-  // dist(T(s, t), S) <= |T(s, t) - S(s, t)|.
+  // dist(T(s, t), S) <= |T(s, t) - S(s, t)| (the parametric error itself, so that bound is errs).
   // Quad by quad: a quad's triangles share their inner edges, so an edge midpoint's S is evaluated
   // once per quad (kept by its (s, t) on the half-step grid; both triangles compute the same (s, t)
   // bits, 0.5 a + 0.5 b of the edge's ends): 7 -> 5.75 evaluations per triangle at resolution 4.
-  std::vector<double> errs(nT, 0.0), errST(nT, 0.0), errTS(nT, 0.0);
+  std::vector<double> errs(nT, 0.0), errST(nT, 0.0);
   const int trianglesPerQuad = 2 * N * N, half = 2 * N + 1;
   tbb::parallel_for(0, surface.nQuads(), [&](int q) {
     thread_local std::vector<Eigen::Vector3d> midS;
@@ -700,7 +700,7 @@ SurfaceQuery::SurfaceQuery(const ManifoldSurface& surface, const SurfaceQueryOpt
       const auto& c = I.triangleCoords[f];
       const int* t = &I.triangles[3 * static_cast<std::size_t>(f)];
       const int quad = I.tess.triangleQuad[f];
-      double e = 0, eST = 0, eTS = 0;
+      double e = 0, eST = 0;
       const Eigen::Map<const Eigen::Vector3d> va(&I.vertices[3 * t[0]]), vb(&I.vertices[3 * t[1]]),
           vc(&I.vertices[3 * t[2]]);
       for (int k = 0; k < 7; ++k) {
@@ -722,11 +722,9 @@ SurfaceQuery::SurfaceQuery(const ManifoldSurface& surface, const SurfaceQueryOpt
         const double param = (Sp - y).norm();
         e = std::max(e, param);
         eST = std::max(eST, (closestPointOnTriangle(Sp, va, vb, vc) - Sp).norm());
-        eTS = std::max(eTS, param);
       }
       errs[f] = e;
       errST[f] = eST;
-      errTS[f] = eTS;
     }
   });
   I.tessError = options.errorSafety * (*std::max_element(errs.begin(), errs.end())) + 1e-9 * I.scale;
@@ -736,7 +734,7 @@ SurfaceQuery::SurfaceQuery(const ManifoldSurface& surface, const SurfaceQueryOpt
     for (int f = 0; f < nT; ++f) {
       const int quad = I.tess.triangleQuad[f];
       qST[quad] = std::max(qST[quad], errST[f]);
-      qTS[quad] = std::max(qTS[quad], errTS[f]);
+      qTS[quad] = std::max(qTS[quad], errs[f]);  // dist(T(s, t), S) <= |T - S|: the parametric error
     }
     I.padST.resize(nT);
     I.padTS.resize(nT);
