@@ -34,73 +34,49 @@ void BM_BuildDefaultSurface(benchmark::State& state) {
   state.counters["quads"] = surface().nQuads();
 }
 
-void BM_Position(benchmark::State& state) {
-  const ManifoldSurface& S = surface();
+// One call of `eval` per iteration on the next random surface point; items are calls.
+template <typename Eval>
+void overPoints(benchmark::State& state, Eval eval) {
   const auto& P = points();
   std::size_t i = 0;
   for (auto _ : state) {
-    benchmark::DoNotOptimize(S.position(P[i]));
+    benchmark::DoNotOptimize(eval(P[i]));
     i = (i + 1) & (P.size() - 1);
   }
   state.SetItemsProcessed(state.iterations());
+}
+
+void BM_Position(benchmark::State& state) {
+  const ManifoldSurface& S = surface();
+  overPoints(state, [&](const SurfacePoint& p) { return S.position(p); });
   state.counters["quads"] = S.nQuads();
 }
 
 void BM_PositionFirstDerivatives(benchmark::State& state) {
   const ManifoldSurface& S = surface();
-  const auto& P = points();
-  std::size_t i = 0;
-  for (auto _ : state) {
-    benchmark::DoNotOptimize(S.evaluate(P[i], 1));
-    i = (i + 1) & (P.size() - 1);
-  }
-  state.SetItemsProcessed(state.iterations());
+  overPoints(state, [&](const SurfacePoint& p) { return S.evaluate(p, 1); });
 }
 
 void BM_PositionSecondDerivatives(benchmark::State& state) {
   const ManifoldSurface& S = surface();
-  const auto& P = points();
-  std::size_t i = 0;
-  for (auto _ : state) {
-    benchmark::DoNotOptimize(S.evaluate(P[i], 2));
-    i = (i + 1) & (P.size() - 1);
-  }
-  state.SetItemsProcessed(state.iterations());
+  overPoints(state, [&](const SurfacePoint& p) { return S.evaluate(p, 2); });
 }
 
 void BM_ControlPointWeights(benchmark::State& state) {
   const ManifoldSurface& S = surface();
-  const auto& P = points();
-  std::size_t i = 0;
-  for (auto _ : state) {
-    benchmark::DoNotOptimize(S.controlPointWeights(P[i]));
-    i = (i + 1) & (P.size() - 1);
-  }
-  state.SetItemsProcessed(state.iterations());
+  overPoints(state, [&](const SurfacePoint& p) { return S.controlPointWeights(p); });
 }
 
 // The fit's level-2 and level-1 rows: a surface point as a linear combination of the manifold
 // polyhedron's (generator's) vertices.
 void BM_ManifoldVertexWeights(benchmark::State& state) {
   const ManifoldSurface& S = surface();
-  const auto& P = points();
-  std::size_t i = 0;
-  for (auto _ : state) {
-    benchmark::DoNotOptimize(S.manifoldVertexWeights(P[i]));
-    i = (i + 1) & (P.size() - 1);
-  }
-  state.SetItemsProcessed(state.iterations());
+  overPoints(state, [&](const SurfacePoint& p) { return S.manifoldVertexWeights(p); });
 }
 
 void BM_GeneratorVertexWeights(benchmark::State& state) {
   const ManifoldSurface& S = surface();
-  const auto& P = points();
-  std::size_t i = 0;
-  for (auto _ : state) {
-    benchmark::DoNotOptimize(S.generatorVertexWeights(P[i]));
-    i = (i + 1) & (P.size() - 1);
-  }
-  state.SetItemsProcessed(state.iterations());
+  overPoints(state, [&](const SurfacePoint& p) { return S.generatorVertexWeights(p); });
 }
 
 }  // namespace
