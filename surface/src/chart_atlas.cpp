@@ -74,6 +74,18 @@ double BlendFunction::evaluate(double r, double* d1, double* d2) const {
     // c and 1 / width kept by the constructor: no division beyond x (the evaluation hot path calls
     // this per chart).
     const double y = 1.0 - x;
+    if (k_ == 2) {
+      // The default C^2 blend written out: h(x) = x^3 (10 - 15 x + 6 x^2). The same operations in the
+      // same order as the general path below (its Horner loop adds the three zero coefficients, which
+      // changes nothing), so the same bits, without that loop's dependent chain through memory.
+      const double c = c_;
+      const double iw = invWidth_;
+      if (d1) *d1 = -c * (x * x) * (y * y) * iw;
+      if (d2) *d2 = -c * 2 * (x * y) * (1.0 - 2.0 * x) * (iw * iw);
+      const double u = x < 0.5 ? x : 1.0 - x;
+      const double v = (((6.0 * u - 15.0) * u + 10.0) * u) * u * u;
+      return x < 0.5 ? 1.0 - v : v;
+    }
     double xk1 = 1, yk1 = 1;  // x^(k-1), (1-x)^(k-1)
     for (int i = 1; i < k_; ++i) {
       xk1 *= x;
