@@ -512,17 +512,44 @@ static SurfaceJet evaluateCoreT(const SurfaceTopology& topo, const ControlPoints
     }
   }
 
-  Eigen::Vector3d N = Eigen::Vector3d::Zero(), Nx = N, Ny = N, Nxx = N, Nxy = N, Nyy = N;
-  double D = 0, Dx = 0, Dy = 0, Dxx = 0, Dxy = 0, Dyy = 0;
+  // Two passes: first the chart coordinates and blends of the (up to four) corner charts whose blend
+  // is non-zero at p, then their patches. The square roots and blend polynomials of the charts are
+  // independent of each other, and in one short loop they overlap instead of each standing at the
+  // head of its chart's long chain (the same operations per chart, and the same order of the sums).
+  struct Active {
+    int k;
+    Holo h;
+    double r, b, b1, b2;
+  };
+  Active act[4];
+  int nAct = 0;
   for (int k = 0; k < 4; ++k) {
     const CornerMap& c = atlas.corner(p.quad, k);
     const Complex z = c.cornerCoordinate(p.s, p.t);
     if (abs2(z) >= c.supportRadiusZ * c.supportRadiusZ) continue;
-    Holo h = k == baseCorner ? baseH : cornerHolo(c, p.s, p.t);
-    const double r = absFast((h.w));
-    if (r >= blend.r1()) continue;
-    double b1 = 0, b2 = 0;
-    const double b = blend.evaluate(r, ORDER >= 1 ? &b1 : nullptr, ORDER >= 2 ? &b2 : nullptr);
+    Active& a = act[nAct];
+    a.k = k;
+    a.h = k == baseCorner ? baseH : cornerHolo(c, p.s, p.t);
+    a.r = absFast(a.h.w);
+    if (a.r >= blend.r1()) continue;
+    ++nAct;
+  }
+  for (int i = 0; i < nAct; ++i) {
+    Active& a = act[i];
+    a.b1 = 0;
+    a.b2 = 0;
+    a.b = blend.evaluate(a.r, ORDER >= 1 ? &a.b1 : nullptr, ORDER >= 2 ? &a.b2 : nullptr);
+  }
+  PatchValue pv[4];
+  for (int i = 0; i < nAct; ++i)
+    if (act[i].b != 0.0) pv[i] = evaluatePatchT<P, ORDER>(CP, atlas.corner(p.quad, act[i].k).vertex, deg, m, act[i].h.w);
+
+  Eigen::Vector3d N = Eigen::Vector3d::Zero(), Nx = N, Ny = N, Nxx = N, Nxy = N, Nyy = N;
+  double D = 0, Dx = 0, Dy = 0, Dxx = 0, Dxy = 0, Dyy = 0;
+  for (int i = 0; i < nAct; ++i) {
+    const int k = act[i].k;
+    Holo h = act[i].h;
+    const double r = act[i].r, b = act[i].b, b1 = act[i].b1, b2 = act[i].b2;
     if (b == 0.0) continue;
     // Derivatives of w w.r.t. the base coordinate.
     if (baseCorner == k) {
@@ -534,7 +561,7 @@ static SurfaceJet evaluateCoreT(const SurfaceTopology& topo, const ControlPoints
       h.d1 = d1;
       h.d2 = d2;
     }
-    const PatchValue Pv = evaluatePatchT<P, ORDER>(CP, c.vertex, deg, m, h.w);
+    const PatchValue& Pv = pv[i];
     N += b * Pv.E;
     D += b;
     if (ORDER == 0) continue;
