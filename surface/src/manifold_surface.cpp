@@ -409,19 +409,29 @@ Eigen::Vector3d positionImpl(const SurfaceTopology& topo, const ControlPoints& C
   const BlendFunction& blend = atlas.blend();
   const double r0 = blend.r0(), r1 = blend.r1();
   double Nu[kMaxDegree + 1], Nv[kMaxDegree + 1];
-  double n0 = 0, n1 = 0, n2 = 0, den = 0;
+  // Two passes as in evaluateCoreT: the charts' coordinates and blends, then their patches.
+  Complex ws[4];
+  double bs[4];
+  int vs[4], nAct = 0;
   for (int k = 0; k < 4; ++k) {
     const CornerMap& c = atlas.corner(p.quad, k);
     const Complex z = c.cornerCoordinate(p.s, p.t);
     if (abs2(z) >= c.supportRadiusZ * c.supportRadiusZ) continue;
-    const Complex w = c.chartCoordinate(z);
-    const double r = absFast(w);
-    if (r >= r1) continue;
-    const double b = r <= r0 ? 1.0 : blend.value(r);
+    ws[nAct] = c.chartCoordinate(z);
+    bs[nAct] = absFast(ws[nAct]);
+    vs[nAct] = c.vertex;
+    if (bs[nAct] >= r1) continue;
+    ++nAct;
+  }
+  for (int i = 0; i < nAct; ++i) bs[i] = bs[i] <= r0 ? 1.0 : blend.value(bs[i]);
+  double n0 = 0, n1 = 0, n2 = 0, den = 0;
+  for (int i = 0; i < nAct; ++i) {
+    const Complex w = ws[i];
+    const double b = bs[i];
     const int iu = basis.evaluate(w.real(), Nu);
     const int iv = basis.evaluate(w.imag(), Nv);
     double e[3];
-    patchSum<P>(CP.data() + 3 * (static_cast<std::size_t>(c.vertex) * m * m), m, deg, iu, iv, Nu, Nv, e);
+    patchSum<P>(CP.data() + 3 * (static_cast<std::size_t>(vs[i]) * m * m), m, deg, iu, iv, Nu, Nv, e);
     n0 += b * e[0];
     n1 += b * e[1];
     n2 += b * e[2];
