@@ -428,8 +428,8 @@ Eigen::Vector3d positionImpl(const SurfaceTopology& topo, const ControlPoints& C
   for (int i = 0; i < nAct; ++i) {
     const Complex w = ws[i];
     const double b = bs[i];
-    const int iu = basis.evaluate(w.real(), Nu);
-    const int iv = basis.evaluate(w.imag(), Nv);
+    const int iu = basis.evaluateT<P>(w.real(), Nu);
+    const int iv = basis.evaluateT<P>(w.imag(), Nv);
     double e[3];
     patchSum<P>(CP.data() + 3 * (static_cast<std::size_t>(vs[i]) * m * m), m, deg, iu, iv, Nu, Nv, e);
     n0 += b * e[0];
@@ -464,8 +464,8 @@ static inline PatchValue evaluatePatchT(const ControlPoints& CP, int chart, int 
   const BSplineBasis1D basis(deg, m);
   double Nu[kMaxDegree + 1], Nv[kMaxDegree + 1], dNu[kMaxDegree + 1], dNv[kMaxDegree + 1], ddNu[kMaxDegree + 1],
       ddNv[kMaxDegree + 1];
-  const int iu = basis.evaluate(w.real(), Nu, ORDER >= 1 ? dNu : nullptr, ORDER >= 2 ? ddNu : nullptr);
-  const int iv = basis.evaluate(w.imag(), Nv, ORDER >= 1 ? dNv : nullptr, ORDER >= 2 ? ddNv : nullptr);
+  const int iu = basis.evaluateT<P>(w.real(), Nu, ORDER >= 1 ? dNu : nullptr, ORDER >= 2 ? ddNu : nullptr);
+  const int iv = basis.evaluateT<P>(w.imag(), Nv, ORDER >= 1 ? dNv : nullptr, ORDER >= 2 ? ddNv : nullptr);
   double E[3] = {0, 0, 0}, Eu[3] = {0, 0, 0}, Ev[3] = {0, 0, 0}, Euu[3] = {0, 0, 0}, Euv[3] = {0, 0, 0},
          Evv[3] = {0, 0, 0};
   const double* G = CP.data() + 3 * (static_cast<std::size_t>(chart) * m * m);
