@@ -26,11 +26,17 @@ const std::vector<SurfacePoint>& points() {
   return P;
 }
 
+// Building the default surface. Argument 0: the topology built every time (the topology cache off:
+// subdivision, atlas, patch operators); 1: the topology taken from the cache (a generator whose
+// connectivity was used before: only the positions are propagated).
 void BM_BuildDefaultSurface(benchmark::State& state) {
   SurfaceOptions o;
   o.levels = 2;
   const Polyhedron P = test::poly(test::genus1Mesh());
+  const bool cached = state.range(0) != 0;
+  if (!cached) setSurfaceTopologyCacheCapacity(0);
   for (auto _ : state) benchmark::DoNotOptimize(ManifoldSurface::fromGenerator(P, o));
+  setSurfaceTopologyCacheCapacity(kSurfaceTopologyCacheCapacity);
   state.counters["quads"] = surface().nQuads();
 }
 
@@ -81,7 +87,7 @@ void BM_GeneratorVertexWeights(benchmark::State& state) {
 
 }  // namespace
 
-BENCHMARK(BM_BuildDefaultSurface)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_BuildDefaultSurface)->ArgName("topology_cached")->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_Position);
 BENCHMARK(BM_PositionFirstDerivatives);
 BENCHMARK(BM_PositionSecondDerivatives);
