@@ -20,7 +20,7 @@ struct BSplineBasis1D {
   /// Values (and optionally first/second derivatives w.r.t. u) of the degree+1 basis functions
   /// non-zero at u; returns the index of the first one. u is clamped to [-1, 1].
   int evaluate(double u, double* N, double* dN = nullptr, double* ddN = nullptr) const {
-    return degree == 3 ? evaluateT<3>(u, N, dN, ddN) : evaluateT<-1>(u, N, dN, ddN);
+    return evaluateT<-1>(u, N, dN, ddN);
   }
 
   /// evaluate() with the degree known at compile time (P == degree), or P = -1: the hot paths of a
@@ -32,7 +32,7 @@ struct BSplineBasis1D {
     const double y = (std::clamp(u, -1.0, 1.0) + 1.0) * ih;  // >= 0, so truncation is floor
     const int span = std::min(nSpans - 1, static_cast<int>(y));
     const double x = y - span;
-    if (P == 3 || (P < 0 && p == 3)) {  // closed form of the uniform cubic basis
+    if (p == 3) {  // closed form of the uniform cubic basis (decided at compile time when P >= 0)
       const double x2 = x * x, x3 = x2 * x, omx = 1.0 - x;
       constexpr double sixth = 1.0 / 6.0;
       N[0] = omx * omx * omx * sixth;

@@ -74,18 +74,6 @@ double BlendFunction::evaluate(double r, double* d1, double* d2) const {
     // c and 1 / width kept by the constructor: no division beyond x (the evaluation hot path calls
     // this per chart).
     const double y = 1.0 - x;
-    if (k_ == 2) {
-      // The default C^2 blend written out: h(x) = x^3 (10 - 15 x + 6 x^2). The same operations in the
-      // same order as the general path below (its Horner loop adds the three zero coefficients, which
-      // changes nothing), so the same bits, without that loop's dependent chain through memory.
-      const double c = c_;
-      const double iw = invWidth_;
-      if (d1) *d1 = -c * (x * x) * (y * y) * iw;
-      if (d2) *d2 = -c * 2 * (x * y) * (1.0 - 2.0 * x) * (iw * iw);
-      const double u = x < 0.5 ? x : 1.0 - x;
-      const double v = (((6.0 * u - 15.0) * u + 10.0) * u) * u * u;
-      return x < 0.5 ? 1.0 - v : v;
-    }
     double xk1 = 1, yk1 = 1;  // x^(k-1), (1-x)^(k-1)
     for (int i = 1; i < k_; ++i) {
       xk1 *= x;
@@ -95,13 +83,7 @@ double BlendFunction::evaluate(double r, double* d1, double* d2) const {
     const double iw = invWidth_;
     if (d1) *d1 = -c * (xk1 * x) * (yk1 * y) * iw;
     if (d2) *d2 = -c * k_ * (xk1 * yk1) * (1.0 - 2.0 * x) * (iw * iw);
-    if (!horner_.empty()) {  // value(r) with the x above
-      const double u = x < 0.5 ? x : 1.0 - x;
-      double v = horner_.back();
-      for (std::size_t i = horner_.size() - 1; i-- > 0;) v = v * u + horner_[i];
-      return x < 0.5 ? 1.0 - v : v;
-    }
-    return slowValue(x);
+    return valueAt(x);  // value(r) with the x above
   }
   // C^inf: b = 1 / (1 + exp(g)), g = 2 (1/sqrt(1-x) - 1/sqrt(x)).
   const double g = 2.0 * (1.0 / std::sqrt(1.0 - x) - 1.0 / std::sqrt(x));

@@ -411,19 +411,19 @@ Eigen::Vector3d positionImpl(const SurfaceTopology& topo, const ControlPoints& C
   double Nu[kMaxDegree + 1], Nv[kMaxDegree + 1];
   // Two passes as in evaluateCoreT: the charts' coordinates and blends, then their patches.
   Complex ws[4];
-  double bs[4];
+  double rs[4], bs[4];  // radii, then blends
   int vs[4], nAct = 0;
   for (int k = 0; k < 4; ++k) {
     const CornerMap& c = atlas.corner(p.quad, k);
     const Complex z = c.cornerCoordinate(p.s, p.t);
     if (abs2(z) >= c.supportRadiusZ * c.supportRadiusZ) continue;
     ws[nAct] = c.chartCoordinate(z);
-    bs[nAct] = absFast(ws[nAct]);
+    rs[nAct] = absFast(ws[nAct]);
     vs[nAct] = c.vertex;
-    if (bs[nAct] >= r1) continue;
+    if (rs[nAct] >= r1) continue;
     ++nAct;
   }
-  for (int i = 0; i < nAct; ++i) bs[i] = bs[i] <= r0 ? 1.0 : blend.value(bs[i]);
+  for (int i = 0; i < nAct; ++i) bs[i] = rs[i] <= r0 ? 1.0 : blend.value(rs[i]);
   double n0 = 0, n1 = 0, n2 = 0, den = 0;
   for (int i = 0; i < nAct; ++i) {
     const Complex w = ws[i];
@@ -527,7 +527,7 @@ static SurfaceJet evaluateCoreT(const SurfaceTopology& topo, const ControlPoints
   // independent of each other, and in one short loop they overlap instead of each standing at the
   // head of its chart's long chain (the same operations per chart, and the same order of the sums).
   struct Active {
-    int k;
+    int k, vertex;
     Holo h;
     double r, b, b1, b2;
   };
@@ -539,6 +539,7 @@ static SurfaceJet evaluateCoreT(const SurfaceTopology& topo, const ControlPoints
     if (abs2(z) >= c.supportRadiusZ * c.supportRadiusZ) continue;
     Active& a = act[nAct];
     a.k = k;
+    a.vertex = c.vertex;
     a.h = k == baseCorner ? baseH : cornerHolo(c, p.s, p.t);
     a.r = absFast(a.h.w);
     if (a.r >= blend.r1()) continue;
@@ -552,7 +553,7 @@ static SurfaceJet evaluateCoreT(const SurfaceTopology& topo, const ControlPoints
   }
   PatchValue pv[4];
   for (int i = 0; i < nAct; ++i)
-    if (act[i].b != 0.0) pv[i] = evaluatePatchT<P, ORDER>(CP, atlas.corner(p.quad, act[i].k).vertex, deg, m, act[i].h.w);
+    if (act[i].b != 0.0) pv[i] = evaluatePatchT<P, ORDER>(CP, act[i].vertex, deg, m, act[i].h.w);
 
   Eigen::Vector3d N = Eigen::Vector3d::Zero(), Nx = N, Ny = N, Nxx = N, Nxy = N, Nyy = N;
   double D = 0, Dx = 0, Dy = 0, Dxx = 0, Dxy = 0, Dyy = 0;

@@ -42,16 +42,7 @@ class BlendFunction {
   double value(double r) const {
     if (r <= r0_) return 1.0;
     if (r >= r1_) return 0.0;
-    const double x = (r - r0_) / (r1_ - r0_);
-    if (!horner_.empty()) {
-      // h_k in monomial form, evaluated at the nearer end: b = 1 - h(x) = h(1 - x) (symmetry), so
-      // the value is accurate relative to its size near both ends.
-      const double y = x < 0.5 ? x : 1.0 - x;
-      double v = horner_.back();
-      for (std::size_t i = horner_.size() - 1; i-- > 0;) v = v * y + horner_[i];
-      return x < 0.5 ? 1.0 - v : v;
-    }
-    return slowValue(x);
+    return valueAt((r - r0_) / (r1_ - r0_));
   }
 
  private:
@@ -62,6 +53,25 @@ class BlendFunction {
   std::vector<double> smoothstep_;  ///< C(k + j, j), j = 0..k (finite k)
   std::vector<double> horner_;      ///< monomial coefficients of h_k(x) for k <= 6
   double slowValue(double x) const;
+  /// b at x = (r - r0) / (r1 - r0) in (0, 1), for value() and evaluate().
+  double valueAt(double x) const {
+    // h_k in monomial form, evaluated at the nearer end: b = 1 - h(x) = h(1 - x) (symmetry), so the
+    // value is accurate relative to its size near both ends.
+    const double y = x < 0.5 ? x : 1.0 - x;
+    if (k_ == 2) {
+      // The default C^2 blend, h(x) = x^3 (10 - 15 x + 6 x^2): the Horner loop below written out, the
+      // same operations in the same order (the loop adds three zero coefficients, which changes
+      // nothing), without the loop's dependent chain through memory.
+      const double v = (((6.0 * y - 15.0) * y + 10.0) * y) * y * y;
+      return x < 0.5 ? 1.0 - v : v;
+    }
+    if (!horner_.empty()) {
+      double v = horner_.back();
+      for (std::size_t i = horner_.size() - 1; i-- > 0;) v = v * y + horner_[i];
+      return x < 0.5 ? 1.0 - v : v;
+    }
+    return slowValue(x);
+  }
 };
 
 /// The chart map of one quad corner: w = rotation * z^exponent, z = alpha * (s + i t) + beta.
