@@ -178,7 +178,17 @@ inline double triangleDistance(const double* triVerts, unsigned f, const Eigen::
 inline bool visitTriangle(PointQueryState* q, unsigned f, RTCPointQueryFunctionArguments* args) {
   if (q->spheres && beyondSphere(q->spheres, f, q->x, q->reach)) return false;
   double bary[3];
-  const double d = triangleDistance(q->triVerts, f, q->x, bary);
+  const double* t = q->triVerts + 9 * static_cast<std::size_t>(f);
+  const double d2 = pointTriangle2(q->x.data(), t, t + 3, t + 6, bary);
+  // With candidates, a triangle certainly farther than upper + padST[f] is no candidate and cannot
+  // lower upper (that needs d + padTS[f] < upper): it is dropped on the squared distance, without the
+  // square root (the margin covers the rounding of both sides; the other triangles get the same tests
+  // as before, so the candidates are the same).
+  if (q->candidates) {
+    const double T = q->upper + q->padST[f];
+    if (d2 > T * T * (1 + 1e-12)) return false;
+  }
+  const double d = std::sqrt(d2);
   if (d < q->best) {
     q->best = d;
     q->bestTriangle = static_cast<int>(f);
