@@ -1,4 +1,4 @@
-// carpus distance SURFACE POINTS [-o OUT.csv] [--threads N]: smooth closest points of a point set.
+// carpus distance SURFACE POINTS [-o OUT.csv] [--threads N] [--exact]: smooth closest points of a point set.
 #include <chrono>
 #include <cmath>
 #include <memory>
@@ -16,6 +16,7 @@ struct DistanceArgs {
   std::string surface, points, output;
   int threads = 0;
   int resolution = 4;
+  bool exact = false;
 };
 
 int runDistance(const DistanceArgs& a) {
@@ -25,6 +26,7 @@ int runDistance(const DistanceArgs& a) {
   if (X.rows() == 0) throw InvalidInput(a.points + ": no points");
   SurfaceQueryOptions qo;
   qo.resolution = a.resolution;
+  qo.exact = a.exact;
   const SurfaceQuery Q(S, qo);
   const auto t0 = std::chrono::steady_clock::now();
   const std::vector<ClosestPoint> cp = Q.closestPoints(X, a.threads);
@@ -59,6 +61,7 @@ int runDistance(const DistanceArgs& a) {
   j["seconds"] = seconds;
   j["queries_per_second"] = seconds > 0 ? static_cast<double>(cp.size()) / seconds : 0.0;
   j["tessellation_error_mm"] = Q.tessellationError();
+  j["exact"] = a.exact;
   printJson(j);
   return 0;
 }
@@ -76,6 +79,10 @@ CommandRunner setupDistance(CLI::App& app) {
   app.add_option("--resolution", a->resolution, "Tessellation cells per quad side for the Embree index")
       ->check(CLI::Range(1, 64))
       ->capture_default_str();
+  app.add_flag("--exact", a->exact,
+               "Refine every candidate region that could hold a closer point (slower; the default takes a "
+               "candidate near a refined region to be in its basin, which can miss a closer minimum where "
+               "the distance is nearly flat, e.g. points near the focal surface of a concave region)");
   app.footer("Prints one line of JSON: count, mean_abs_mm, max_abs_mm, not_converged, seconds (query phase), "
              "queries_per_second, tessellation_error_mm.");
   return [a] { return runDistance(*a); };

@@ -98,6 +98,25 @@ void BM_SmoothClosestPointCold(benchmark::State& state) {
   countIterations(state, r);
 }
 
+// The same queries with SurfaceQueryOptions::exact (every candidate that could beat the best is
+// refined, no merging of near candidates): the cost of the exact global answer beside the default.
+void BM_SmoothClosestPointColdExact(benchmark::State& state) {
+  Setup& s = setup(static_cast<int>(state.range(0)));
+  const int threads = static_cast<int>(state.range(1));
+  SurfaceQueryOptions qo;
+  qo.resolution = static_cast<int>(state.range(0));
+  qo.exact = true;
+  const SurfaceQuery exact(s.surface, qo);
+  std::vector<ClosestPoint> r;
+  for (auto _ : state) {
+    r = exact.closestPoints(s.X, threads);
+    benchmark::DoNotOptimize(r.data());
+  }
+  state.SetItemsProcessed(state.iterations() * s.X.rows());
+  state.counters["threads"] = threads;
+  countIterations(state, r);
+}
+
 void BM_SmoothClosestPointWarm(benchmark::State& state) {
   Setup& s = setup(static_cast<int>(state.range(0)));
   const int threads = static_cast<int>(state.range(1));
@@ -183,6 +202,7 @@ void BM_AccuracyAgainstExhaustive(benchmark::State& state) {
 
 BENCHMARK(BM_EmbreeMeshClosestPoint)->Arg(2)->Arg(4)->Arg(8)->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
 BENCHMARK(BM_SmoothClosestPointCold)->Args({2, 1})->Args({4, 1})->Args({8, 1})->Args({4, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
+BENCHMARK(BM_SmoothClosestPointColdExact)->Args({4, 1})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
 BENCHMARK(BM_SmoothClosestPointWarm)->Args({4, 1})->Args({4, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
 BENCHMARK(BM_SmoothClosestPointWarmCertified)->Args({4, 1})->Args({4, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
 BENCHMARK(BM_BuildIndex)->Arg(3)->Arg(4)->Unit(benchmark::kMillisecond)->UseRealTime();

@@ -803,8 +803,10 @@ void bindSurface(py::module_& m) {
       "Exact closest points and ray hits on a manifold surface: an Embree BVH of the tessellation culls "
       "candidates (radius padded by the tessellation error), then Newton refines them on the smooth surface "
       "in double. Holds a copy of the surface; thread-safe once built. Distances in mm.")
-      .def(py::init([](const ManifoldSurface& S, int resolution, int maxIterations, double tolerance, double errorSafety) {
+      .def(py::init([](const ManifoldSurface& S, int resolution, int maxIterations, double tolerance, double errorSafety,
+                       bool exact) {
              SurfaceQueryOptions o;
+             o.exact = exact;
              o.resolution = resolution;
              o.maxIterations = maxIterations;
              o.tolerance = tolerance;
@@ -817,11 +819,14 @@ void bindSurface(py::module_& m) {
              return q;
            }),
            py::arg("surface"), py::kw_only(), py::arg("resolution") = 4, py::arg("max_iterations") = 40,
-           py::arg("tolerance") = 1e-12, py::arg("error_safety") = 1.5,
-           "SurfaceQuery(surface, *, resolution=4, max_iterations=40, tolerance=1e-12, error_safety=1.5)\n\n"
+           py::arg("tolerance") = 1e-12, py::arg("error_safety") = 1.5, py::arg("exact") = false,
+           "SurfaceQuery(surface, *, resolution=4, max_iterations=40, tolerance=1e-12, error_safety=1.5, exact=False)\n\n"
            "resolution: tessellation cells per quad side for the BVH; max_iterations: Newton iterations per "
            "candidate; tolerance: relative step size of convergence; error_safety: factor on the sampled "
-           "tessellation error. Releases the GIL while building.")
+           "tessellation error; exact: global queries refine every candidate region that could hold a closer "
+           "point (1.5-2.5x slower; the default can return a local minimum up to ~0.01 mm farther where the "
+           "distance is nearly flat, e.g. near the focal surface of a concave region). Releases the GIL while "
+           "building.")
       .def_property_readonly(
           "surface", [](const SurfaceQuery& Q) { return ManifoldSurface(Q.surface()); }, "The queried surface (a copy).")
       .def_property_readonly("tessellation_error", &SurfaceQuery::tessellationError,

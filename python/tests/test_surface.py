@@ -223,6 +223,25 @@ def test_certified_warm_start_is_global_from_any_seed(genus2_surface):
     assert np.array_equal(again["distance"], certified["distance"])
 
 
+def test_exact_query_is_never_farther_and_agrees_where_the_distance_is_not_flat(genus2_surface):
+    # exact=True refines every candidate that could beat the best: never farther than the default,
+    # the same answers at points close to the surface (short candidate lists), stationary feet.
+    S = genus2_surface
+    default, exact = carpus.SurfaceQuery(S), carpus.SurfaceQuery(S, exact=True)
+    q, s, t = random_surface_points(S, 400, 21)
+    d = np.random.default_rng(6).uniform(-3.0, 3.0, len(q))
+    X = S.positions(q, s, t) + d[:, None] * S.normals(q, s, t)
+    a, b = default.closest_points(X), exact.closest_points(X)
+    assert np.all(b["distance"] <= a["distance"] + 1e-12)
+    near = np.abs(d) < 0.2
+    assert near.sum() > 10
+    assert np.abs(a["distance"][near] - b["distance"][near]).max() <= 1e-9
+    assert np.all(b["status"] == 0)
+    residual = X - b["position"]
+    tangential = residual - np.sum(residual * b["normal"], axis=1)[:, None] * b["normal"]
+    assert np.abs(tangential).max() <= 1e-8
+
+
 def test_closest_points_genus2_distance_map(genus2_surface):
     S = genus2_surface
     Q = carpus.SurfaceQuery(S, resolution=4)

@@ -380,10 +380,27 @@ struct SurfaceQuery::Impl {
       bool alongBoundary = false;
       if (positive) {
         step = -H.inverse() * g;
-      } else {  // Gauss-Newton
-        Eigen::Matrix2d JtJ;
-        JtJ << J.du.dot(J.du), J.du.dot(J.dv), J.du.dot(J.dv), J.dv.dot(J.dv);
-        step = -JtJ.ldlt().solve(g);
+      } else {
+        // H not positive definite. Far from a foot (H strongly indefinite), Gauss-Newton: the step of
+        // the metric J^T J, which walks towards the foot like a projection. Where H is only mildly
+        // indefinite (lambda_min(H) > -lambda_min(J^T J) / 2: x near a focal point of the surface, the
+        // distance nearly flat along one direction), Gauss-Newton ignores the curvature term and
+        // crawls (steps g / |S_u|^2 instead of g / ~0: a point 1.47 mm off a capitate's concave region
+        // took 40 iterations without converging); there Newton on H + mu I instead, shifted to be
+        // positive definite, mu = -lambda_min(H) + 0.01 tr(J^T J) (9 iterations for that point).
+        const double a = H(0, 0), b = H(0, 1), c = H(1, 1);
+        const double lmin = 0.5 * (a + c) - std::hypot(0.5 * (a - c), b);
+        const double ea = J.du.dot(J.du), eb = J.du.dot(J.dv), ec = J.dv.dot(J.dv);
+        const double gmin = 0.5 * (ea + ec) - std::hypot(0.5 * (ea - ec), eb);
+        if (lmin > -0.5 * gmin) {
+          const double mu = -lmin + 0.01 * (ea + ec);
+          const double a2 = a + mu, c2 = c + mu, det = a2 * c2 - b * b;
+          step = -Eigen::Vector2d(c2 * g[0] - b * g[1], a2 * g[1] - b * g[0]) / det;
+        } else {
+          Eigen::Matrix2d JtJ;
+          JtJ << ea, eb, eb, ec;
+          step = -JtJ.ldlt().solve(g);
+        }
       }
       // On the open boundary (the real axis of a boundary chart) with the step pointing out of the
       // surface: Newton along the boundary curve only.
@@ -592,6 +609,10 @@ struct SurfaceQuery::Impl {
     // the other candidates that could be closer are refined exactly as in the cold search, so the
     // answer is the cold one, or the warm one when that is closer.
     bool warmPlaced = false;
+    // A warm refinement that did not converge is no foot: its distance still bounds d* (`upper`), but
+    // it neither stands for a candidate nor is a basin to merge into (its triangle's candidate would
+    // be skipped, and the answer would be that unconverged point).
+    if (warm && !warm->converged) warm = nullptr;
     if (warm) {
       best = *warm;
       bestDistance = std::sqrt(warm->distance2);
@@ -612,7 +633,7 @@ struct SurfaceQuery::Impl {
       // distance is nearly flat two minima can lie within the merge radius (seen on 32 of 46k
       // joint-space samples, up to 0.024 mm): up to kMaxNearChecks near candidates whose triangle is
       // closer than the best smooth answer are refined as regions of their own.
-      if (near) {
+      if (near && !options.exact) {
         if (nearChecks >= kMaxNearChecks || !(c.distance < bestDistance)) continue;
         ++nearChecks;
       }

@@ -4,12 +4,14 @@
 
 #include <cstdio>
 #include <filesystem>
+#include <random>
 
 #include "carpus/fit/fit.h"
 #include "carpus/fit/phantom.h"
 #include "carpus/surface/closest_point.h"
 #include "carpus/surface/mesh_io.h"
 #include "carpus/surface/tessellation.h"
+#include "surface/brute_force.h"
 
 using namespace carpus;
 using namespace carpus::fit;
@@ -176,6 +178,55 @@ TEST(Fit, ChordStepsOnARealBoneMatchFullSolves) {
   EXPECT_NEAR(chord.final.meanMm, full.final.meanMm, 0.01 * full.final.meanMm);
   EXPECT_NEAR(chord.final.maxMm, full.final.maxMm, 0.05 * full.final.maxMm);
   EXPECT_LE(chord.final.maxMm, 0.2);
+}
+
+// Closest points on a real fitted bone (control 1 capitate, dense preset) for 20,000 points within
+// +-2 mm of it. Some lie near the focal surface of its concave regions, where the distance is nearly
+// flat and two minima can lie within one tessellation cell of each other. SurfaceQueryOptions::exact is
+// never farther than the default and equals the exhaustive answer on every point checked: all points
+// where the two differ, and 100 others.
+TEST(Fit, ExactClosestPointsOnAFittedRealBoneMatchBruteForce) {
+  const std::string file = std::string(CARPUS_SHARED_DATA_DIR) + "/manske-carpal/ControlSample1_R_Capitate_Mesh.vtk";
+  if (!std::filesystem::exists(file)) GTEST_SKIP() << "real bone data not found at " << file << " (../shared/data absent)";
+  const Eigen::MatrixX3d points = readMesh(file).vertices;
+  const Polyhedron g = readPolyhedron(std::string(CARPUS_SOURCE_DIR) + "/data/generators/capitate.obj");
+  const FitResult fit = fitSurface(points, g, denseScanOptions());
+  const ManifoldSurface& S = fit.surface;
+  SurfaceQueryOptions exactOptions;
+  exactOptions.exact = true;
+  const SurfaceQuery Q(S), E(S, exactOptions);
+  constexpr int n = 20000;
+  std::mt19937 rng(5);
+  std::uniform_int_distribution<int> quad(0, S.nQuads() - 1);
+  std::uniform_real_distribution<double> unit(0, 1), offset(-2, 2);
+  std::normal_distribution<double> gauss;
+  Eigen::MatrixX3d X(n, 3);
+  for (int i = 0; i < n; ++i) {
+    const SurfacePoint p{quad(rng), unit(rng), unit(rng)};
+    Eigen::Vector3d dir(gauss(rng), gauss(rng), gauss(rng));
+    dir.normalize();
+    X.row(i) = (S.position(p) + offset(rng) * dir).transpose();
+  }
+  const std::vector<ClosestPoint> d = Q.closestPoints(X), e = E.closestPoints(X);
+  std::vector<int> check;
+  double worstDefault = 0;
+  for (int i = 0; i < n; ++i) {
+    ASSERT_LE(e[i].distance, d[i].distance + 1e-12) << "point " << i;
+    ASSERT_EQ(e[i].status, Status::Success) << "point " << i;
+    const double gap = d[i].distance - e[i].distance;
+    worstDefault = std::max(worstDefault, gap);
+    if (gap > 1e-9) check.push_back(i);
+  }
+  const int differ = static_cast<int>(check.size());
+  for (int k = 0; k < 100; ++k) check.push_back(k * (n / 100));
+  const test::BruteForce brute(E, 16);
+  for (int i : check) {
+    const ClosestPoint ref = brute(X.row(i).transpose(), 1.0);
+    EXPECT_NEAR(e[i].distance, ref.distance, 1e-9) << "point " << i;
+  }
+  std::printf("capitate, %d points within +-2 mm: the default farther than exact by > 1e-9 mm at %d (max %.4f mm); "
+              "exact = brute force at all %zu checked\n",
+              n, differ, worstDefault, check.size());
 }
 
 // The real bones of ../shared/data/manske-carpal (three people; mesh vertices as data, 10k-20k points),

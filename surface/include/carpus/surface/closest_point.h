@@ -23,6 +23,13 @@ struct SurfaceQueryOptions {
   double tolerance = 1e-12;      ///< convergence: |step| < tolerance * surface size, or tangent residual
   double errorSafety = 1.5;      ///< factor on the sampled tessellation error for the padded radius
   bool buildIndex = true;        ///< false: no tessellation or BVH; only warm-started queries (closestPointFrom)
+  /// Global queries refine every candidate region that could hold a closer point. The default (false)
+  /// takes a candidate near an already refined region to lie in that region's basin (up to four are
+  /// refined anyway). Where the distance is nearly flat over a wide area (points near the focal surface
+  /// of a concave region) two minima can lie that close: on a fitted capitate, 0.05% of points within
+  /// +-2 mm got a local minimum up to 0.014 mm farther than the global one. With exact = true none did,
+  /// at 1.5-2.5x the time (docs/closest_point.md, "Accuracy").
+  bool exact = false;
 };
 
 /// Result of one closest-point query. Never NaN.
