@@ -28,7 +28,7 @@ struct SurfaceQueryOptions {
   /// refined anyway). Where the distance is nearly flat over a wide area (points near the focal surface
   /// of a concave region) two minima can lie that close: on a fitted capitate, 0.05% of points within
   /// +-2 mm got a local minimum up to 0.014 mm farther than the global one. With exact = true none did,
-  /// at 1.5-2.5x the time (docs/closest_point.md, "Accuracy").
+  /// at 1.5-2.5x the time (docs/closest_point.md, "The exact option").
   bool exact = false;
 };
 
