@@ -421,6 +421,13 @@ TEST_F(CliTest, PhantomFitDistancePipeline) {
   // Thread count does not change the answers.
   const json d1 = carpusJson("distance lun.surface ph/points.xyz -o d1.csv --threads 1");
   EXPECT_EQ(readText(dir_ / "d1.csv"), csv);
+  // --exact (every candidate refined): data this close to the surface have short candidate lists, so
+  // the same distances as the default's.
+  EXPECT_FALSE(d["exact"].get<bool>());
+  const json de = carpusJson("distance lun.surface ph/points.xyz --exact");
+  EXPECT_TRUE(de["exact"].get<bool>());
+  EXPECT_NEAR(de["mean_abs_mm"].get<double>(), d["mean_abs_mm"].get<double>(), 1e-12);
+  EXPECT_NEAR(de["max_abs_mm"].get<double>(), d["max_abs_mm"].get<double>(), 1e-12);
   // A NaN row names the point.
   writeFile("bad.xyz", "0 0 0\n1 2 nan\n");
   const CliRun bad = carpus("distance lun.surface bad.xyz -o out.csv");
