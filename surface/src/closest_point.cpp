@@ -168,18 +168,20 @@ inline bool beyondSphere(const double* spheres, unsigned f, const Eigen::Vector3
   return e0 * e0 + e1 * e1 + e2 * e2 > lim * lim;
 }
 
-// Distance from x to triangle f of the centred vertex array (9 per triangle), with barycentrics.
-inline double triangleDistance(const double* triVerts, unsigned f, const Eigen::Vector3d& x, double bary[3]) {
+// Distance (squared) from x to triangle f of the centred vertex array (9 per triangle), with barycentrics.
+inline double triangleDistance2(const double* triVerts, unsigned f, const Eigen::Vector3d& x, double bary[3]) {
   const double* t = triVerts + 9 * static_cast<std::size_t>(f);
-  return std::sqrt(pointTriangle2(x.data(), t, t + 3, t + 6, bary));
+  return pointTriangle2(x.data(), t, t + 3, t + 6, bary);
+}
+inline double triangleDistance(const double* triVerts, unsigned f, const Eigen::Vector3d& x, double bary[3]) {
+  return std::sqrt(triangleDistance2(triVerts, f, x, bary));
 }
 
 // One triangle of a point query; true if it shrank the query radius.
 inline bool visitTriangle(PointQueryState* q, unsigned f, RTCPointQueryFunctionArguments* args) {
   if (q->spheres && beyondSphere(q->spheres, f, q->x, q->reach)) return false;
   double bary[3];
-  const double* t = q->triVerts + 9 * static_cast<std::size_t>(f);
-  const double d2 = pointTriangle2(q->x.data(), t, t + 3, t + 6, bary);
+  const double d2 = triangleDistance2(q->triVerts, f, q->x, bary);
   // With candidates, a triangle certainly farther than upper + padST[f] is no candidate and cannot
   // lower upper (that needs d + padTS[f] < upper): it is dropped on the squared distance, without the
   // square root (the margin covers the rounding of both sides; the other triangles get the same tests
@@ -388,10 +390,11 @@ struct SurfaceQuery::Impl {
         // crawls (steps g / |S_u|^2 instead of g / ~0: a point 1.47 mm off a capitate's concave region
         // took 40 iterations without converging); there Newton on H + mu I instead, shifted to be
         // positive definite, mu = -lambda_min(H) + 0.01 tr(J^T J) (9 iterations for that point).
+        // The smaller eigenvalue of the symmetric [[a, b], [b, c]].
+        auto minEigenvalue = [](double a, double b, double c) { return 0.5 * (a + c) - std::hypot(0.5 * (a - c), b); };
         const double a = H(0, 0), b = H(0, 1), c = H(1, 1);
-        const double lmin = 0.5 * (a + c) - std::hypot(0.5 * (a - c), b);
         const double ea = J.du.dot(J.du), eb = J.du.dot(J.dv), ec = J.dv.dot(J.dv);
-        const double gmin = 0.5 * (ea + ec) - std::hypot(0.5 * (ea - ec), eb);
+        const double lmin = minEigenvalue(a, b, c), gmin = minEigenvalue(ea, eb, ec);
         if (lmin > -0.5 * gmin) {
           const double mu = -lmin + 0.01 * (ea + ec);
           const double a2 = a + mu, c2 = c + mu, det = a2 * c2 - b * b;
