@@ -1,8 +1,9 @@
 // Smooth closest point vs the raw Embree mesh query, on the same surface and the same query set,
 // in one process: (a) raw Embree closest point on the float tessellation (unbounded radius),
 // (b) carpus smooth closest point, cold start (batch API: Morton order, finite radius from the
-// previous answer), (c) carpus warm start from previous foot points (local), (c') the same seeds with
-// the global certificate (closestPointsSeeded), (d) accuracy of (b), (c) and (c')
+// previous answer), (c) carpus warm start from previous foot points (local), (c'') the same from the
+// feet's models (FootModel: no evaluation at the seed), (c') the same seeds with the global
+// certificate (closestPointsSeeded), (d) accuracy of (b), (c), (c'') and (c')
 // against a double-precision exhaustive reference (dense (quad, s, t) grid + Newton) on a subset.
 // Queries: random points within +-2 mm of the surface, in random order (the batch API sorts them
 // spatially itself); 1,000,000 or CARPUS_BENCH_QUERIES. Each run processes the whole set once (real
@@ -36,6 +37,7 @@ struct Setup {
   Eigen::MatrixX3d X;            // queries
   Eigen::MatrixX3d Xmoved;       // the same queries moved by 0.05 mm (warm start input)
   std::vector<SurfacePoint> seeds;
+  std::vector<FootModel> models;  // the same feet with the surface's model there (FootModel)
 };
 
 Setup& setup(int resolution) {
@@ -59,7 +61,7 @@ Setup& setup(int resolution) {
     Y.row(i) = X.row(i) + 0.05 * Eigen::RowVector3d(g(rng), g(rng), g(rng)).normalized();
   }
   s = std::make_unique<Setup>(Setup{S, std::move(Q), X, Y, {}});
-  const auto feet = s->query->closestPoints(X);
+  const auto feet = s->query->closestPoints(X, 0, &s->models);
   for (const auto& f : feet) s->seeds.push_back(f.foot);
   return *s;
 }
@@ -130,6 +132,21 @@ void BM_SmoothClosestPointWarm(benchmark::State& state) {
   countIterations(state, r);
 }
 
+// (c'') The same warm start from the feet's models (FootModel, kept by the cold queries that found
+// them): the first Newton step needs no evaluation of the surface.
+void BM_SmoothClosestPointWarmModel(benchmark::State& state) {
+  Setup& s = setup(static_cast<int>(state.range(0)));
+  const int threads = static_cast<int>(state.range(1));
+  std::vector<ClosestPoint> r;
+  for (auto _ : state) {
+    r = s.query->closestPointsFrom(s.Xmoved, s.models, threads);
+    benchmark::DoNotOptimize(r.data());
+  }
+  state.SetItemsProcessed(state.iterations() * s.X.rows());
+  state.counters["threads"] = threads;
+  countIterations(state, r);
+}
+
 // (c') The warm start with the global certificate (closestPointsSeeded: the seed's region first,
 // then the same candidate search as the cold query, bounded by the refined seed's distance).
 void BM_SmoothClosestPointWarmCertified(benchmark::State& state) {
@@ -164,11 +181,13 @@ void BM_AccuracyAgainstExhaustive(benchmark::State& state) {
       for (int j = 0; j <= grid; ++j) sites.push_back({q, double(i) / grid, double(j) / grid});
   Eigen::MatrixX3d P(static_cast<Eigen::Index>(sites.size()), 3);
   for (std::size_t k = 0; k < sites.size(); ++k) P.row(static_cast<Eigen::Index>(k)) = S.position(sites[k]).transpose();
-  double worstCold = 0, worstWarm = 0, worstCertified = 0;
+  double worstCold = 0, worstWarm = 0, worstWarmModel = 0, worstCertified = 0;
   for (auto _ : state) {
     const auto cold = s.query->closestPoints(s.X.topRows(n), 1);
     const std::vector<SurfacePoint> seeds(s.seeds.begin(), s.seeds.begin() + n);
     const auto warm = s.query->closestPointsFrom(s.Xmoved.topRows(n), seeds, 1);
+    const std::vector<FootModel> models(s.models.begin(), s.models.begin() + n);
+    const auto warmModel = s.query->closestPointsFrom(s.Xmoved.topRows(n), models, 1);
     const auto certified = s.query->closestPointsSeeded(s.Xmoved.topRows(n), seeds, 1);
     for (int i = 0; i < n; ++i) {
       for (int pass = 0; pass < 2; ++pass) {
@@ -188,6 +207,7 @@ void BM_AccuracyAgainstExhaustive(benchmark::State& state) {
         if (pass == 0) worstCold = std::max(worstCold, std::abs(cold[i].distance - ref));
         else {
           worstWarm = std::max(worstWarm, std::abs(warm[i].distance - ref));
+          worstWarmModel = std::max(worstWarmModel, std::abs(warmModel[i].distance - ref));
           worstCertified = std::max(worstCertified, std::abs(certified[i].distance - ref));
         }
       }
@@ -195,6 +215,7 @@ void BM_AccuracyAgainstExhaustive(benchmark::State& state) {
   }
   state.counters["max_err_cold_mm"] = worstCold;
   state.counters["max_err_warm_mm"] = worstWarm;
+  state.counters["max_err_warm_model_mm"] = worstWarmModel;
   state.counters["max_err_warm_certified_mm"] = worstCertified;
 }
 
@@ -204,6 +225,7 @@ BENCHMARK(BM_EmbreeMeshClosestPoint)->Arg(2)->Arg(4)->Arg(8)->Unit(benchmark::kM
 BENCHMARK(BM_SmoothClosestPointCold)->Args({2, 1})->Args({4, 1})->Args({8, 1})->Args({4, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
 BENCHMARK(BM_SmoothClosestPointColdExact)->Args({4, 1})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
 BENCHMARK(BM_SmoothClosestPointWarm)->Args({4, 1})->Args({4, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
+BENCHMARK(BM_SmoothClosestPointWarmModel)->Args({4, 1})->Args({4, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
 BENCHMARK(BM_SmoothClosestPointWarmCertified)->Args({4, 1})->Args({4, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
 BENCHMARK(BM_BuildIndex)->Arg(3)->Arg(4)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_AccuracyAgainstExhaustive)->Arg(4)->Unit(benchmark::kMillisecond)->Iterations(1);

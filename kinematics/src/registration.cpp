@@ -129,7 +129,9 @@ struct Evaluation {
   Eigen::MatrixX3d q;      // G p
   Eigen::VectorXd r;       // residual (signed distance), mm
   Eigen::MatrixX3d grad;   // d r / d q (unit)
-  std::vector<SurfacePoint> feet;
+  // Foot of each point with the surface's model there (FootModel): the next evaluation's seeds,
+  // which then need no surface evaluation at the seed.
+  std::vector<FootModel> feet;
   std::vector<ClosestPoint> cps;  // smooth stage only
   std::vector<int> vertex;        // nearest tessellation vertex of each point (search hints)
 };
@@ -336,7 +338,6 @@ struct CheckResult {
 void residualsFromClosestPoints(Evaluation& e, int begin, int end) {
   for (int i = begin; i < end; ++i) {
     const ClosestPoint& cp = e.cps[i];
-    e.feet[i] = cp.foot;
     if (cp.onBoundary && cp.distance > 0) {
       // Foot on the open boundary: the distance's gradient is the unit vector from the foot.
       e.r[i] = cp.distance;
@@ -354,7 +355,7 @@ void evaluateSmooth(const Reference& ref, const Eigen::MatrixX3d& P, const Rigid
   e.q = G.applyToRows(P);
   e.r.resize(n);
   e.grad.resize(n, 3);
-  e.cps = ref.query.closestPointsFrom(e.q, e.feet, threads);
+  e.cps = ref.query.closestPointsFrom(e.q, e.feet, threads, &e.feet);
   residualsFromClosestPoints(e, 0, n);
 }
 
@@ -382,13 +383,15 @@ CheckResult globalCheck(const Reference& ref, GlobalCheck mode, int threads, Eva
   if (check.empty()) return out;
   Eigen::MatrixX3d X(static_cast<Eigen::Index>(check.size()), 3);
   for (std::size_t k = 0; k < check.size(); ++k) X.row(static_cast<Eigen::Index>(k)) = e.q.row(check[k]);
-  const std::vector<ClosestPoint> g = ref.query.closestPoints(X, threads);
+  std::vector<FootModel> models;
+  const std::vector<ClosestPoint> g = ref.query.closestPoints(X, threads, &models);
   out.queries = static_cast<int>(check.size());
   for (std::size_t k = 0; k < check.size(); ++k) {
     const int i = check[k];
     if (g[k].distance < e.cps[i].distance - 1e-12 * ref.radius) out.changed = true;
     if (g[k].distance <= e.cps[i].distance) {
       e.cps[i] = g[k];
+      e.feet[i] = models[k];
       residualsFromClosestPoints(e, i, i + 1);
     }
   }
@@ -455,7 +458,7 @@ void refine(const Reference& ref, const Eigen::MatrixX3d& points, RigidTransform
                                     coarseRot, coarseTrans, o, e, scratch);
   evaluateCoarse(ref, points, G, o.threads, e);
   e.feet.resize(n);
-  for (int i = 0; i < n; ++i) e.feet[i] = ref.sites[e.vertex[i]];
+  for (int i = 0; i < n; ++i) e.feet[i] = FootModel{ref.sites[e.vertex[i]]};
 
   // --- 3./4. smooth surface: robust stage, then least squares on the frozen inliers.
   enum class Stage { Robust, LeastSquares } stage = Stage::Robust;

@@ -13,6 +13,7 @@
 #include <limits>
 #include <mutex>
 #include <numeric>
+#include <string>
 #include <utility>
 
 #include "embree_device.h"
@@ -273,6 +274,10 @@ struct Refined {
   double distance2 = std::numeric_limits<double>::infinity();
   int iterations = 0;
   bool converged = false;
+  // The surface's model at the foot (FootModel): chart, coordinate and jet, when the last step left one.
+  int modelChart = -1;
+  Complex modelW{0, 0};
+  SurfaceJet modelJet;
 };
 
 }  // namespace
@@ -343,7 +348,11 @@ struct SurfaceQuery::Impl {
   // Each iteration costs one second-order evaluation; the position is re-evaluated only when the
   // step is large (to check descent), and the loop stops without another evaluation once the
   // predicted move |J step| is below the tolerance (the next correction is then of its square).
-  Refined refine(const Eigen::Vector3d& x, SurfacePoint p, const Refined* into = nullptr) const {
+  // `seedModel`: the surface's model at p (FootModel, checked): the first iteration steps from it
+  // without an evaluation, and stops in none of its convergence tests (the model is not this
+  // query's evaluation), so the answer always comes from an exact evaluation.
+  Refined refine(const Eigen::Vector3d& x, SurfacePoint p, const Refined* into = nullptr,
+                 const FootModel* seedModel = nullptr) const {
     const ChartAtlas& atlas = surface.atlas();
     Refined out;
     const double stepTol = options.tolerance * scale;
@@ -353,25 +362,50 @@ struct SurfaceQuery::Impl {
     Eigen::Vector3d Sp;
     for (int it = 1; it <= options.maxIterations; ++it) {
       out.iterations = it;
-      const int kb = ManifoldSurface::nearestCorner(p);
-      const int v = atlas.corner(p.quad, kb).vertex;
-      const Complex w0 = atlas.toChart(p, kb);
-      const SurfaceJet J = surface.evaluateInChart(p, kb, 2);
+      const bool fromModel = it == 1 && seedModel;
+      int v;
+      Complex w0;
+      SurfaceJet J;
+      if (fromModel) {
+        v = seedModel->chart;
+        w0 = Complex(seedModel->w[0], seedModel->w[1]);
+        J.position = seedModel->position;
+        J.du = seedModel->du;
+        J.dv = seedModel->dv;
+        J.duu = seedModel->duu;
+        J.duv = seedModel->duv;
+        J.dvv = seedModel->dvv;
+      } else {
+        const int kb = ManifoldSurface::nearestCorner(p);
+        v = atlas.corner(p.quad, kb).vertex;
+        w0 = atlas.toChart(p, kb);
+        J = surface.evaluateInChart(p, kb, 2);
+      }
+      // The model at the current iterate, should the loop stop here (chart v, coordinate w, jet).
+      auto keepModel = [&](Complex w, const SurfaceJet& jet) {
+        out.modelChart = v;
+        out.modelW = w;
+        out.modelJet = jet;
+      };
       Sp = J.position;
       havePosition = true;
       const Eigen::Vector3d r = J.position - x;
       f = r.squaredNorm();
       const double rn = std::sqrt(f);
       if (rn <= 1e-15 * scale) {  // on the surface
+        if (fromModel) continue;  // evaluate at p
         out.converged = true;
+        keepModel(w0, J);
         break;
       }
       const Eigen::Vector2d g(J.du.dot(r), J.dv.dot(r));
       const double tangent = std::max(std::abs(g[0]) / (J.du.norm() * rn), std::abs(g[1]) / (J.dv.norm() * rn));
       if (tangent < 1e-14) {
+        if (fromModel) continue;  // evaluate at p
         out.converged = true;
         out.normal = J.du.cross(J.dv);
         out.haveNormal = true;
+        keepModel(w0, J);
         break;
       }
       Eigen::Matrix2d H;
@@ -463,7 +497,7 @@ struct SurfaceQuery::Impl {
         step = d;
         // The foot error left after this step is ~ |S'''| |step|^3: stop after a step of 1e-5 of the
         // surface size (at least as accurate as the quadratic stop below, one evaluation earlier).
-        if (predicted <= 1e6 * stepTol) {
+        if (predicted <= 1e6 * stepTol && !fromModel) {
           const Complex wn = w0 + Complex(step[0], step[1]);
           p = moveTo(step);
           out.converged = true;
@@ -476,6 +510,13 @@ struct SurfaceQuery::Impl {
             Sp = Sd;
             f = (Sd - x).squaredNorm();
             havePosition = true;
+            // The model at the foot: the quadratic model's position and tangents there, and the
+            // second derivatives of the evaluation (errors ~|S'''| |step|, a start for the next query).
+            SurfaceJet at = J;
+            at.position = Sd;
+            at.du = Du;
+            at.dv = Dv;
+            keepModel(wn, at);
           } else {
             havePosition = false;
           }
@@ -488,7 +529,7 @@ struct SurfaceQuery::Impl {
       }
       // The foot error left after this step is ~ curvature * predicted^2, and the distance error is
       // second order in the foot error: stop after a step of 1e-6 of the surface size.
-      if (predicted <= 1e6 * stepTol && len < trust) {
+      if (predicted <= 1e6 * stepTol && len < trust && !fromModel) {
         // Quadratic convergence: take the step and stop; the final position is evaluated below. The
         // tangents at the new point, to first order in the (tiny) step in this chart, give the normal
         // with an error of the order of the step squared.
@@ -545,6 +586,20 @@ struct SurfaceQuery::Impl {
     return out;
   }
 
+  // The FootModel of a refined foot (chart -1 when its last step left no model).
+  static void writeModel(const Refined& r, FootModel* m) {
+    if (!m) return;
+    m->foot = r.p;
+    m->chart = r.converged ? r.modelChart : -1;
+    m->w = Eigen::Vector2d(r.modelW.real(), r.modelW.imag());
+    m->position = r.modelJet.position;
+    m->du = r.modelJet.du;
+    m->dv = r.modelJet.dv;
+    m->duu = r.modelJet.duu;
+    m->duv = r.modelJet.duv;
+    m->dvv = r.modelJet.dvv;
+  }
+
   ClosestPoint finish(const Eigen::Vector3d& x, const Refined& r, int candidates) const {
     ClosestPoint cp;
     cp.foot = r.p;
@@ -567,7 +622,7 @@ struct SurfaceQuery::Impl {
   // d* from above (upper <= its distance), it is the best so far, and candidates whose tessellation
   // foot lies near its foot are not refined again. The answer is the same global one as without it.
   ClosestPoint query(const Eigen::Vector3d& x, double upper, std::vector<Candidate>& cands,
-                     const Refined* warm = nullptr) const {
+                     const Refined* warm = nullptr, FootModel* model = nullptr) const {
     PointQueryState st;
     st.x = x - centre;
     st.triVerts = triVerts.data();
@@ -663,6 +718,7 @@ struct SurfaceQuery::Impl {
       }
       if (refined >= kMaxRegions) break;
     }
+    writeModel(best, model);
     return finish(x, best, refined);
   }
 };
@@ -954,6 +1010,36 @@ ClosestPoint SurfaceQuery::closestPointFrom(const Eigen::Vector3d& x, const Surf
 }
 
 namespace {
+// Throws InvalidInput unless `seed` is a valid seed of S: its foot in range and, with a model, the
+// model's chart a corner of the foot's quad, its coordinate inside the chart and all values finite.
+// `row` >= 0 names the batch row.
+void checkSeedModel(const ManifoldSurface& S, const FootModel& seed, long row) {
+  const std::string where = row >= 0 ? "closest point: seed " + std::to_string(row) : std::string("closest point: seed");
+  const SurfacePoint& p = seed.foot;
+  if (!p.valid() || p.quad >= S.nQuads())
+    CARPUS_THROW_INPUT(where, " is invalid (quad ", p.quad, ", s ", p.s, ", t ", p.t, ")");
+  if (!seed.hasModel()) return;
+  const ChartAtlas& atlas = S.atlas();
+  bool corner = false;
+  for (int k = 0; k < 4; ++k) corner = corner || atlas.corner(p.quad, k).vertex == seed.chart;
+  if (!corner) CARPUS_THROW_INPUT(where, ": its model names chart ", seed.chart, ", not a corner of quad ", p.quad);
+  const bool finite = seed.w.allFinite() && seed.position.allFinite() && seed.du.allFinite() && seed.dv.allFinite() &&
+                      seed.duu.allFinite() && seed.duv.allFinite() && seed.dvv.allFinite();
+  if (!finite) CARPUS_THROW_INPUT(where, ": its model has a non-finite value");
+  if (!(seed.w.norm() < 1)) CARPUS_THROW_INPUT(where, ": its model's chart coordinate lies outside the chart (|w| >= 1)");
+}
+}  // namespace
+
+ClosestPoint SurfaceQuery::closestPointFrom(const Eigen::Vector3d& x, const FootModel& seed, FootModel* model) const {
+  checkFinite(x, 0);
+  checkSeedModel(impl_->surface, seed, -1);
+  const Refined r = impl_->refine(x, seed.foot, nullptr, seed.hasModel() ? &seed : nullptr);
+  ClosestPoint c = impl_->finish(x, r, 1);
+  Impl::writeModel(r, model);
+  return c;
+}
+
+namespace {
 
 std::vector<int> mortonOrder(const Eigen::Ref<const Eigen::MatrixX3d>& X) {
   const Eigen::Index n = X.rows();
@@ -1005,10 +1091,16 @@ void runParallel(int threads, int n, F&& body) {
 }  // namespace
 
 std::vector<ClosestPoint> SurfaceQuery::closestPoints(const Eigen::Ref<const Eigen::MatrixX3d>& X, int threads) const {
+  return closestPoints(X, threads, nullptr);
+}
+
+std::vector<ClosestPoint> SurfaceQuery::closestPoints(const Eigen::Ref<const Eigen::MatrixX3d>& X, int threads,
+                                                      std::vector<FootModel>* models) const {
   for (Eigen::Index i = 0; i < X.rows(); ++i) checkFinite(X.row(i).transpose(), i);
   requireIndex(impl_->scene);
   const int n = static_cast<int>(X.rows());
   std::vector<ClosestPoint> out(n);
+  if (models) models->assign(n, FootModel{});
   const std::vector<int> order = mortonOrder(X);
   runParallel(threads, n, [&](int begin, int end) {
     std::vector<Candidate> cands;
@@ -1020,7 +1112,7 @@ std::vector<ClosestPoint> SurfaceQuery::closestPoints(const Eigen::Ref<const Eig
       const Eigen::Vector3d x = X.row(i).transpose();
       // Any surface point bounds the smooth distance from above: |x - S(prev)| >= d*.
       const double r0 = havePrev ? (x - prev).norm() : std::numeric_limits<double>::infinity();
-      out[i] = impl_->query(x, r0, cands);
+      out[i] = impl_->query(x, r0, cands, nullptr, models ? &(*models)[i] : nullptr);
       prev = out[i].position;
       havePrev = true;
     }
@@ -1035,6 +1127,29 @@ std::vector<ClosestPoint> SurfaceQuery::closestPointsFrom(const Eigen::Ref<const
   std::vector<ClosestPoint> out(n);
   runParallel(threads, n, [&](int begin, int end) {
     for (int i = begin; i < end; ++i) out[i] = closestPointFrom(X.row(i).transpose(), seeds[i]);
+  });
+  return out;
+}
+
+std::vector<ClosestPoint> SurfaceQuery::closestPointsFrom(const Eigen::Ref<const Eigen::MatrixX3d>& X,
+                                                          const std::vector<FootModel>& seeds, int threads,
+                                                          std::vector<FootModel>* models) const {
+  if (seeds.size() != static_cast<std::size_t>(X.rows()))
+    CARPUS_THROW_INPUT("closest point: ", seeds.size(), " seeds for ", X.rows(), " points");
+  for (Eigen::Index i = 0; i < X.rows(); ++i) checkFinite(X.row(i).transpose(), i);
+  for (std::size_t i = 0; i < seeds.size(); ++i) checkSeedModel(impl_->surface, seeds[i], static_cast<long>(i));
+  const int n = static_cast<int>(X.rows());
+  std::vector<ClosestPoint> out(n);
+  // `models` may be the seeds' own vector: each row reads its seed before its answer's model
+  // replaces it, and no row reads another's.
+  if (models && models != &seeds) models->resize(n);
+  runParallel(threads, n, [&](int begin, int end) {
+    for (int i = begin; i < end; ++i) {
+      const FootModel seed = seeds[i];
+      const Refined r = impl_->refine(X.row(i).transpose(), seed.foot, nullptr, seed.hasModel() ? &seed : nullptr);
+      out[i] = impl_->finish(X.row(i).transpose(), r, 1);
+      if (models) Impl::writeModel(r, &(*models)[i]);
+    }
   });
   return out;
 }

@@ -4,7 +4,10 @@
 #include <gtest/gtest.h>
 
 #include <Eigen/Geometry>
+#include <cstdio>
+#include <limits>
 #include <random>
+#include <string>
 
 #include "carpus/surface/closest_point.h"
 #include "surface/brute_force.h"
@@ -343,4 +346,167 @@ TEST(ClosestPoint, MayBeWithinIsACertifiedCutOffTest) {
   EXPECT_FALSE(Q.mayBeWithin(S.position(sites[0]) + 100 * S.normal(sites[0]), 10.0));
   EXPECT_THAT([&] { (void)Q.mayBeWithin(Eigen::Vector3d(0, NAN, 0), 1.0); },
               ::testing::ThrowsMessage<InvalidInput>(HasSubstr("non-finite")));
+}
+
+// FootModel: the surface's second-order model at a foot, kept by one query to seed the next warm
+// query without an evaluation at the seed. The model is the jet of the foot's chart (checked against
+// the surface's own evaluation there), and warm queries from models give the answers of warm queries
+// from the bare feet, over a chain of moves (as the registration's ICP steps use them) and on any
+// thread count.
+TEST(ClosestPoint, FootModelsAreTheSurfaceJetAndSeedWarmQueriesToTheSameAnswers) {
+  const ManifoldSurface S = makeSurface(genus2Mesh());
+  const SurfaceQuery Q(S);
+  const ChartAtlas& atlas = S.atlas();
+  std::mt19937 rng(21);
+  std::uniform_real_distribution<double> u(-2, 2);
+  std::normal_distribution<double> g(0, 1);
+  const int n = 4000;
+  const auto sites = randomPoints(S.nQuads(), n, 9);
+  Eigen::MatrixX3d X(n, 3);
+  for (int i = 0; i < n; ++i) X.row(i) = (S.position(sites[i]) + u(rng) * S.normal(sites[i])).transpose();
+  std::vector<FootModel> models;
+  const auto cold = Q.closestPoints(X, 2, &models);
+  ASSERT_EQ(models.size(), static_cast<std::size_t>(n));
+  EXPECT_EQ(cold.size(), Q.closestPoints(X, 1).size());
+  int withModel = 0;
+  double worstPos = 0, worstD1 = 0, worstD2 = 0;
+  for (int i = 0; i < n; ++i) {
+    const FootModel& m = models[i];
+    EXPECT_EQ(m.foot.quad, cold[i].foot.quad);
+    EXPECT_EQ(m.foot.s, cold[i].foot.s);
+    if (!m.hasModel()) continue;
+    ++withModel;
+    int corner = -1;
+    for (int k = 0; k < 4; ++k)
+      if (atlas.corner(m.foot.quad, k).vertex == m.chart) corner = k;
+    ASSERT_GE(corner, 0) << "row " << i;
+    // The model's chart coordinate is the foot's, and its jet that chart's evaluation there.
+    const Complex w = atlas.toChart(m.foot, corner);
+    EXPECT_NEAR(w.real(), m.w[0], 1e-9);
+    EXPECT_NEAR(w.imag(), m.w[1], 1e-9);
+    const SurfaceJet J = S.evaluateInChart(m.foot, corner, 2);
+    const double scale = J.du.norm() + J.dv.norm();
+    worstPos = std::max(worstPos, (m.position - J.position).norm());
+    worstD1 = std::max({worstD1, (m.du - J.du).norm() / scale, (m.dv - J.dv).norm() / scale});
+    worstD2 = std::max({worstD2, (m.duu - J.duu).norm() / scale, (m.duv - J.duv).norm() / scale,
+                        (m.dvv - J.dvv).norm() / scale});
+  }
+  std::printf("models %d of %d; position %.2e mm, tangents %.2e, second derivatives %.2e (relative)\n", withModel, n,
+              worstPos, worstD1, worstD2);
+  EXPECT_GT(withModel, 0.99 * n);  // the converged cold answers leave a model
+  EXPECT_LT(worstPos, 1e-10);      // the foot's position (mm)
+  EXPECT_LT(worstD1, 1e-6);        // tangents, from the last step's model (relative)
+  EXPECT_LT(worstD2, 1e-3);        // second derivatives of the last evaluation, a step away
+
+  // A chain of five moves of 0.05 mm: from models (each answer's model seeds the next) and from the
+  // bare feet, the same answers.
+  std::vector<SurfacePoint> feet;
+  for (const auto& c : cold) feet.push_back(c.foot);
+  Eigen::MatrixX3d Y = X;
+  double worst = 0, worstFoot = 0, worstGlobal = 0;
+  for (int step = 0; step < 5; ++step) {
+    for (int i = 0; i < n; ++i) Y.row(i) += 0.05 * Eigen::RowVector3d(g(rng), g(rng), g(rng)).normalized();
+    const auto fromFeet = Q.closestPointsFrom(Y, feet, 1);
+    const auto fromModels = Q.closestPointsFrom(Y, models, step % 2 + 1, &models);
+    const auto global = Q.closestPoints(Y, 2);
+    for (int i = 0; i < n; ++i) {
+      ASSERT_EQ(fromModels[i].status, Status::Success) << "row " << i;
+      worst = std::max(worst, std::abs(fromModels[i].distance - fromFeet[i].distance));
+      worstFoot = std::max(worstFoot, (fromModels[i].position - fromFeet[i].position).norm());
+      if (std::abs(fromFeet[i].distance - global[i].distance) < 1e-9)
+        worstGlobal = std::max(worstGlobal, std::abs(fromModels[i].distance - global[i].distance));
+      feet[i] = fromFeet[i].foot;
+    }
+  }
+  std::printf("five moves: models against feet %.2e mm (feet %.2e mm apart), against the global answer %.2e mm\n",
+              worst, worstFoot, worstGlobal);
+  EXPECT_LT(worst, 1e-10);
+  EXPECT_LT(worstFoot, 1e-8);  // both stop within the Newton tolerance of the same foot
+  EXPECT_LT(worstGlobal, 1e-9);
+}
+
+// A model is a start, not an answer: a model of a different point (here another row's) is still
+// refined to the exact foot, and the answer for an unmoved point is its own foot again.
+TEST(ClosestPoint, FootModelsOfOtherPointsOnlyCostIterations) {
+  const ManifoldSurface S = makeSurface(genus1Mesh());
+  const SurfaceQuery Q(S);
+  std::mt19937 rng(4);
+  std::uniform_real_distribution<double> u(-1.5, 1.5);
+  const int n = 1000;
+  const auto sites = randomPoints(S.nQuads(), n, 5);
+  Eigen::MatrixX3d X(n, 3);
+  for (int i = 0; i < n; ++i) X.row(i) = (S.position(sites[i]) + u(rng) * S.normal(sites[i])).transpose();
+  std::vector<FootModel> models;
+  const auto cold = Q.closestPoints(X, 1, &models);
+  int compared = 0;
+  for (int i = 0; i < n; ++i) {
+    // The same point from its own model: the same foot, after one exact evaluation.
+    const ClosestPoint again = Q.closestPointFrom(X.row(i).transpose(), models[i]);
+    EXPECT_NEAR(again.distance, cold[i].distance, 1e-12) << "row " << i;
+    // Another row's model with this row's foot: wrong derivatives, the same answer as the bare foot.
+    FootModel wrong = models[(i + 1) % n];
+    if (!wrong.hasModel() || !models[i].hasModel()) continue;
+    wrong.foot = models[i].foot;
+    wrong.chart = models[i].chart;
+    wrong.w = models[i].w;
+    const ClosestPoint a = Q.closestPointFrom(X.row(i).transpose(), wrong);
+    const ClosestPoint b = Q.closestPointFrom(X.row(i).transpose(), models[i].foot);
+    if (a.status == Status::Success && b.status == Status::Success &&
+        (a.position - b.position).norm() < 1e-6) {  // the same basin
+      EXPECT_NEAR(a.distance, b.distance, 1e-10) << "row " << i;
+      ++compared;
+    }
+  }
+  EXPECT_GT(compared, 0.9 * n);
+}
+
+TEST(ClosestPoint, InconsistentFootModelsAreRejectedNamingTheRow) {
+  const ManifoldSurface S = makeSurface(genus1Mesh());
+  const SurfaceQuery Q(S);
+  Eigen::MatrixX3d X(2, 3);
+  X << 0, 0, 20, 1, 2, 3;
+  std::vector<FootModel> models;
+  Q.closestPoints(X, 1, &models);
+  ASSERT_TRUE(models[1].hasModel());
+  auto expectRejected = [&](const FootModel& bad, const std::string& what) {
+    std::vector<FootModel> seeds = models;
+    seeds[1] = bad;
+    try {
+      Q.closestPointsFrom(X, seeds, 1);
+      ADD_FAILURE() << "accepted: " << what;
+    } catch (const InvalidInput& e) {
+      EXPECT_THAT(e.what(), HasSubstr("seed 1")) << what;
+      EXPECT_THAT(e.what(), HasSubstr(what));
+    }
+  };
+  FootModel m = models[1];
+  // A chart that is not a corner of the foot's quad.
+  const ChartAtlas& atlas = S.atlas();
+  for (int c = 0; c < atlas.nCharts(); ++c) {
+    bool corner = false;
+    for (int k = 0; k < 4; ++k) corner = corner || atlas.corner(m.foot.quad, k).vertex == c;
+    if (!corner) {
+      m.chart = c;
+      break;
+    }
+  }
+  expectRejected(m, "not a corner of quad");
+  m = models[1];
+  m.chart = atlas.nCharts() + 3;
+  expectRejected(m, "not a corner of quad");
+  m = models[1];
+  m.duv[2] = std::numeric_limits<double>::quiet_NaN();
+  expectRejected(m, "non-finite");
+  m = models[1];
+  m.w = Eigen::Vector2d(1.2, 0.3);
+  expectRejected(m, "outside the chart");
+  m = models[1];
+  m.foot.quad = S.nQuads();
+  expectRejected(m, "is invalid");
+  // A plain foot (chart -1) needs no model.
+  m = models[1];
+  m.chart = -1;
+  m.du = Eigen::Vector3d::Constant(std::numeric_limits<double>::infinity());
+  EXPECT_NO_THROW(Q.closestPointFrom(X.row(1).transpose(), m));
+  EXPECT_THROW(Q.closestPointsFrom(X.topRows(1), models, 1), InvalidInput);  // 1 point, 2 seeds
 }

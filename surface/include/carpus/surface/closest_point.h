@@ -45,6 +45,21 @@ struct ClosestPoint {
   Status status = Status::Success;  ///< Success, or NoConvergence after maxIterations
 };
 
+/// The smooth surface's second-order model at a query's foot: position and derivatives in the chart
+/// of one corner of the foot's quad. A warm query seeded with it takes its first Newton step from the
+/// model instead of evaluating the surface at the seed: one evaluation fewer per query (about a
+/// quarter of a warm query's time; docs/closest_point.md, "Seed models"). The answer is certified by
+/// the exact evaluations that follow, so a model of another surface is no error, only a poorer start.
+struct FootModel {
+  SurfacePoint foot;  ///< the foot point (the plain seed)
+  int chart = -1;     ///< chart (manifold vertex) of the derivatives; -1: no model, foot alone
+  Eigen::Vector2d w = Eigen::Vector2d::Zero();  ///< chart coordinate (Re w, Im w) of the foot
+  Eigen::Vector3d position = Eigen::Vector3d::Zero();  ///< S at the foot, mm
+  Eigen::Vector3d du = Eigen::Vector3d::Zero(), dv = Eigen::Vector3d::Zero();  ///< dS/dRe w, dS/dIm w
+  Eigen::Vector3d duu = Eigen::Vector3d::Zero(), duv = Eigen::Vector3d::Zero(), dvv = Eigen::Vector3d::Zero();
+  bool hasModel() const { return chart >= 0; }
+};
+
 /// Result of a ray cast refined on the smooth surface.
 struct RayHit {
   bool hit = false;
@@ -87,14 +102,26 @@ class SurfaceQuery {
   /// Local refinement from a seed (e.g. the previous foot point): no BVH query. Finds the closest
   /// point of the region around the seed; the global answer when the seed is near it.
   ClosestPoint closestPointFrom(const Eigen::Vector3d& x, const SurfacePoint& seed) const;
+  /// closestPointFrom from a seed model (e.g. an earlier query's, on this surface): the first step
+  /// needs no evaluation. `model`, when given, receives the answer's own model (chart -1 when the
+  /// last step left none, e.g. without convergence). Throws InvalidInput for an inconsistent model.
+  ClosestPoint closestPointFrom(const Eigen::Vector3d& x, const FootModel& seed, FootModel* model = nullptr) const;
 
   /// Batch: the rows of X (n x 3), processed in spatially sorted order, in parallel over `threads`
   /// (0 = all cores). Results are identical for any thread count. Throws InvalidInput naming the
   /// first non-finite row.
   std::vector<ClosestPoint> closestPoints(const Eigen::Ref<const Eigen::MatrixX3d>& X, int threads = 0) const;
+  /// The same answers, and in `models` (resized to n) each answer's FootModel, to seed later warm queries.
+  std::vector<ClosestPoint> closestPoints(const Eigen::Ref<const Eigen::MatrixX3d>& X, int threads,
+                                          std::vector<FootModel>* models) const;
   /// Batch warm start: row i refined from seeds[i] (local: no BVH query, no certificate).
   std::vector<ClosestPoint> closestPointsFrom(const Eigen::Ref<const Eigen::MatrixX3d>& X,
                                               const std::vector<SurfacePoint>& seeds, int threads = 0) const;
+  /// Batch warm start from seed models (closestPointFrom with a FootModel per row); `models`, when
+  /// given, receives the answers' models (it may be the seeds' own vector).
+  std::vector<ClosestPoint> closestPointsFrom(const Eigen::Ref<const Eigen::MatrixX3d>& X,
+                                              const std::vector<FootModel>& seeds, int threads = 0,
+                                              std::vector<FootModel>* models = nullptr) const;
   /// Batch certified warm start: row i is closestPointSeeded(X.row(i), seeds[i]), the global answer
   /// (closestPoints' or closer); a seed that is not valid() (e.g. quad -1) gives closestPoint's. Identical for any
   /// thread count. Throws InvalidInput naming the first non-finite row or out-of-range seed.
