@@ -796,7 +796,9 @@ Similarity align(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const FitO
     double rms = 0;
   };
   struct IcpState {
-    std::vector<SurfacePoint> feet;
+    // The smooth steps' feet with the surface's model there (FootModel): the surface stays while the
+    // data move, so the next step's warm queries need no evaluation at their seeds.
+    std::vector<FootModel> feet;
     std::vector<int> vertex;
   };
   auto trimmed = [&](const Similarity& sim, const Eigen::MatrixX3d& data, bool proxy, IcpState& state) {
@@ -821,11 +823,10 @@ Similarity align(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const FitO
         t.byDist[i] = {(y - f).norm(), static_cast<int>(i)};
       }
     } else {
-      const std::vector<ClosestPoint> cp =
-          state.feet.empty() ? Q.closestPoints(Y, o.threads) : Q.closestPointsFrom(Y, state.feet, o.threads);
-      state.feet.resize(cp.size());
+      const std::vector<ClosestPoint> cp = state.feet.empty()
+                                               ? Q.closestPoints(Y, o.threads, &state.feet)
+                                               : Q.closestPointsFrom(Y, state.feet, o.threads, &state.feet);
       for (std::size_t i = 0; i < cp.size(); ++i) {
-        state.feet[i] = cp[i].foot;
         t.feet.row(static_cast<Eigen::Index>(i)) = cp[i].position.transpose();
         t.byDist[i] = {cp[i].distance, static_cast<int>(i)};
       }
