@@ -20,6 +20,11 @@
 
 namespace carpus::python {
 
+/// The Python face of a batch's seed models (carpus.FootModels): opaque, passed back to closest_points.
+struct FootModels {
+  std::vector<FootModel> models;
+};
+
 namespace {
 
 using namespace pybind11::literals;
@@ -797,6 +802,34 @@ void bindSurface(py::module_& m) {
         "measure_continuity(surface, max_order=None, samples_per_edge=7) -> dict(jumps, edge_points, max_order): "
         "see ManifoldSurface.continuity.");
 
+  // ---- FootModels ---------------------------------------------------------------------------------------
+  py::class_<FootModels>(
+      m, "FootModels",
+      "The smooth surface's second-order model at each foot of a closest_points call (keep_models=True): "
+      "passed back as models=... to a later call on the same SurfaceQuery, each warm query takes its first "
+      "Newton step from it without evaluating the surface at the seed (docs/closest_point.md, \"Seed "
+      "models\"). Opaque; len() is the number of rows.")
+      .def("__len__", [](const FootModels& f) { return f.models.size(); })
+      .def(
+          "feet",
+          [](const FootModels& f) {
+            std::vector<int> q(f.models.size());
+            std::vector<double> s(f.models.size()), t(f.models.size());
+            for (std::size_t i = 0; i < f.models.size(); ++i) {
+              q[i] = f.models[i].foot.quad;
+              s[i] = f.models[i].foot.s;
+              t[i] = f.models[i].foot.t;
+            }
+            return py::make_tuple(toArray(q), toArray(s), toArray(t));
+          },
+          "feet() -> (quads (n,) int32, s (n,), t (n,)): the foot points the models belong to.")
+      .def("__repr__", [](const FootModels& f) {
+        std::size_t with = 0;
+        for (const FootModel& m : f.models) with += m.hasModel();
+        return "<carpus.FootModels: " + std::to_string(f.models.size()) + " feet, " + std::to_string(with) +
+               " with a model>";
+      });
+
   // ---- SurfaceQuery ------------------------------------------------------------------------------------
   py::class_<SurfaceQuery>(
       m, "SurfaceQuery",
@@ -867,26 +900,49 @@ void bindSurface(py::module_& m) {
           "(quad, s, t), no BVH query; the global answer when the seed is near it.")
       .def(
           "closest_points",
-          [](const SurfaceQuery& Q, const py::object& points, int threads, const py::object& seeds, bool certified) {
+          [](const SurfaceQuery& Q, const py::object& points, int threads, const py::object& seeds, bool certified,
+             const py::object& models, bool keepModels) {
             const Eigen::MatrixX3d X = pointsArg(points, "points");
             std::vector<SurfacePoint> seedPoints;
             const bool warm = !seeds.is_none();
+            const FootModels* seedModels = nullptr;
+            if (!models.is_none()) {
+              if (warm) CARPUS_THROW_INPUT("closest_points: give seeds or models, not both");
+              if (certified) CARPUS_THROW_INPUT("closest_points: models seed local warm queries; certified=True takes seeds");
+              seedModels = &models.cast<const FootModels&>();
+            }
+            if (keepModels && warm && certified)
+              CARPUS_THROW_INPUT("closest_points: keep_models is for cold queries and local warm queries, not certified ones");
             if (warm) {
               const py::tuple st = seeds.cast<py::tuple>();
               if (st.size() != 3) CARPUS_THROW_INPUT("closest_points: seeds must be a tuple (quads, s, t)");
               seedPoints = surfacePoints(Q.surface(), st[0], st[1], st[2]);
             }
             std::vector<ClosestPoint> r;
+            FootModels kept;
             {
               py::gil_scoped_release release;
-              r = !warm      ? Q.closestPoints(X, threads)
-                  : certified ? Q.closestPointsSeeded(X, seedPoints, threads)
-                              : Q.closestPointsFrom(X, seedPoints, threads);
+              std::vector<FootModel>* out = keepModels ? &kept.models : nullptr;
+              if (seedModels) {
+                r = Q.closestPointsFrom(X, seedModels->models, threads, out);
+              } else if (!warm) {
+                r = Q.closestPoints(X, threads, out);
+              } else if (certified) {
+                r = Q.closestPointsSeeded(X, seedPoints, threads);
+              } else if (keepModels) {
+                std::vector<FootModel> bare(seedPoints.size());
+                for (std::size_t i = 0; i < seedPoints.size(); ++i) bare[i].foot = seedPoints[i];
+                r = Q.closestPointsFrom(X, bare, threads, out);
+              } else {
+                r = Q.closestPointsFrom(X, seedPoints, threads);
+              }
             }
-            return closestArrays(r);
+            py::dict d = closestArrays(r);
+            if (keepModels) d["models"] = py::cast(std::move(kept));
+            return d;
           },
           py::arg("points"), py::kw_only(), py::arg("threads") = 0, py::arg("seeds") = py::none(),
-          py::arg("certified") = false,
+          py::arg("certified") = false, py::arg("models") = py::none(), py::arg("keep_models") = false,
           "closest_points(points, *, threads=0, seeds=None, certified=False) -> dict of numpy arrays for the rows of `points` "
           "((n, 3), mm):\n"
           "  distance (n,) mm, signed_distance (n,) mm, quad (n,) int32, s (n,), t (n,), position (n, 3) mm,\n"
@@ -895,7 +951,9 @@ void bindSurface(py::module_& m) {
           "Parallel over `threads` (0 = all cores), identical results for any thread count; the GIL is "
           "released. seeds=(quads, s, t) warm-starts row i from seed i: a local refinement, or with certified=True "
           "the global answer searched from the seed's (the cold query's or closer; without seeds every query "
-          "is global). Raises InvalidInput naming the first non-finite row.")
+          "is global). keep_models=True adds 'models', a carpus.FootModels of the answers; models=that object "
+          "(from a call on this query) warm-starts row i from model i like seeds, one surface evaluation "
+          "fewer per row. Raises InvalidInput naming the first non-finite row or bad seed.")
       .def(
           "intersect",
           [](const SurfaceQuery& Q, const py::object& origin, const py::object& direction, double tMin, double tMax) {

@@ -242,6 +242,41 @@ def test_exact_query_is_never_farther_and_agrees_where_the_distance_is_not_flat(
     assert np.abs(tangential).max() <= 1e-8
 
 
+def test_foot_models_seed_warm_queries_to_the_same_answers(genus2_surface):
+    # keep_models=True returns the surface's model at each foot; models=... seeds the next warm
+    # queries from them (one evaluation fewer each): the same answers as seeds=(quads, s, t), over a
+    # chain of moves, and bad combinations refused.
+    S = genus2_surface
+    Q = carpus.SurfaceQuery(S)
+    q, s, t = random_surface_points(S, 500, 31)
+    rng = np.random.default_rng(12)
+    X = S.positions(q, s, t) + rng.uniform(-2.0, 2.0, len(q))[:, None] * S.normals(q, s, t)
+    cold = Q.closest_points(X, keep_models=True)
+    models = cold["models"]
+    assert isinstance(models, carpus.FootModels) and len(models) == len(X)
+    fq, fs, ft = models.feet()
+    assert np.array_equal(fq, cold["quad"]) and np.array_equal(fs, cold["s"])
+    assert "500 feet" in repr(models)
+    seeds = (cold["quad"], cold["s"], cold["t"])
+    for _ in range(3):
+        step = rng.normal(size=X.shape)
+        X = X + 0.05 * step / np.linalg.norm(step, axis=1)[:, None]
+        a = Q.closest_points(X, seeds=seeds)
+        b = Q.closest_points(X, models=models, keep_models=True)
+        assert np.abs(a["distance"] - b["distance"]).max() <= 1e-10
+        assert np.all(b["status"] == 0)
+        seeds, models = (a["quad"], a["s"], a["t"]), b["models"]
+    # Bare seeds can start a chain of models too.
+    c = Q.closest_points(X, seeds=seeds, keep_models=True)
+    assert len(c["models"]) == len(X)
+    with pytest.raises(carpus.InvalidInput, match="not both"):
+        Q.closest_points(X, seeds=seeds, models=models)
+    with pytest.raises(carpus.InvalidInput, match="certified"):
+        Q.closest_points(X, models=models, certified=True)
+    with pytest.raises(carpus.InvalidInput, match="seeds for"):
+        Q.closest_points(X[:10], models=models)
+
+
 def test_closest_points_genus2_distance_map(genus2_surface):
     S = genus2_surface
     Q = carpus.SurfaceQuery(S, resolution=4)
