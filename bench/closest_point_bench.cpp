@@ -119,12 +119,14 @@ void BM_SmoothClosestPointColdExact(benchmark::State& state) {
   countIterations(state, r);
 }
 
-void BM_SmoothClosestPointWarm(benchmark::State& state) {
+// (c) and (c''): the local warm start, from the bare feet or from their models.
+template <typename Seed>
+void runWarm(benchmark::State& state, const std::vector<Seed> Setup::*seeds) {
   Setup& s = setup(static_cast<int>(state.range(0)));
   const int threads = static_cast<int>(state.range(1));
   std::vector<ClosestPoint> r;
   for (auto _ : state) {
-    r = s.query->closestPointsFrom(s.Xmoved, s.seeds, threads);
+    r = s.query->closestPointsFrom(s.Xmoved, s.*seeds, threads);
     benchmark::DoNotOptimize(r.data());
   }
   state.SetItemsProcessed(state.iterations() * s.X.rows());
@@ -132,20 +134,11 @@ void BM_SmoothClosestPointWarm(benchmark::State& state) {
   countIterations(state, r);
 }
 
+void BM_SmoothClosestPointWarm(benchmark::State& state) { runWarm(state, &Setup::seeds); }
+
 // (c'') The same warm start from the feet's models (FootModel, kept by the cold queries that found
 // them): the first Newton step needs no evaluation of the surface.
-void BM_SmoothClosestPointWarmModel(benchmark::State& state) {
-  Setup& s = setup(static_cast<int>(state.range(0)));
-  const int threads = static_cast<int>(state.range(1));
-  std::vector<ClosestPoint> r;
-  for (auto _ : state) {
-    r = s.query->closestPointsFrom(s.Xmoved, s.models, threads);
-    benchmark::DoNotOptimize(r.data());
-  }
-  state.SetItemsProcessed(state.iterations() * s.X.rows());
-  state.counters["threads"] = threads;
-  countIterations(state, r);
-}
+void BM_SmoothClosestPointWarmModel(benchmark::State& state) { runWarm(state, &Setup::models); }
 
 // (c') The warm start with the global certificate (closestPointsSeeded: the seed's region first,
 // then the same candidate search as the cold query, bounded by the refined seed's distance).

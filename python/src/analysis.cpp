@@ -209,17 +209,7 @@ void bindAnalysis(py::module_& m) {
                              "(m, 3) int32 triangles over the samples (outward).")
       .def_property_readonly(
           "sample_sites",
-          [](const Bone& b) {
-            const auto& S = b.sampleSites();
-            std::vector<int> q(S.size());
-            std::vector<double> s(S.size()), t(S.size());
-            for (std::size_t i = 0; i < S.size(); ++i) {
-              q[i] = S[i].quad;
-              s[i] = S[i].s;
-              t[i] = S[i].t;
-            }
-            return py::make_tuple(toArray(q), toArray(s), toArray(t));
-          },
+          [](const Bone& b) { return surfacePointsToArrays(b.sampleSites()); },
           "Smooth bones: (quads, s, t) surface point of every sample; empty arrays for mesh bones.")
       .def_property_readonly(
           "bounds", [](const Bone& b) { return py::make_tuple(vec3(b.bounds().min()), vec3(b.bounds().max())); },

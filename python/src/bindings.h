@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "carpus/surface/error.h"
+#include "carpus/surface/surface_point.h"
 #include "carpus/surface/mesh.h"
 
 namespace carpus::python {
@@ -48,6 +49,8 @@ py::array_t<T> toArray(const std::vector<T>& v) {
   for (py::ssize_t i = 0; i < r.shape(0); ++i) r(i) = v[static_cast<std::size_t>(i)];
   return a;
 }
+/// Surface points as (quads (n,) int32, s (n,), t (n,)).
+py::tuple surfacePointsToArrays(const std::vector<SurfacePoint>& points);
 /// Faces as a list of lists of int.
 py::list facesToList(const std::vector<std::vector<int>>& faces);
 

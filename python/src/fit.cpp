@@ -116,16 +116,7 @@ void bindFit(py::module_& m) {
                              "(n,) unsigned data-to-surface distance per point, mm (a copy).")
       .def_property_readonly(
           "feet",
-          [](const FitResult& r) {
-            std::vector<int> q(r.feet.size());
-            std::vector<double> s(r.feet.size()), t(r.feet.size());
-            for (std::size_t i = 0; i < r.feet.size(); ++i) {
-              q[i] = r.feet[i].quad;
-              s[i] = r.feet[i].s;
-              t[i] = r.feet[i].t;
-            }
-            return py::make_tuple(toArray(q), toArray(s), toArray(t));
-          },
+          [](const FitResult& r) { return surfacePointsToArrays(r.feet); },
           "(quads (n,) int32, s (n,), t (n,)): the foot point of each data point on the surface.")
       .def_readonly("uncovered_fraction", &FitResult::uncoveredFraction,
                     "Fraction of the surface's area farther than uncovered_distance_mm from every data point.")

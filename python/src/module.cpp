@@ -144,6 +144,17 @@ py::array_t<double> toArray(const RowMatrixX3d& M) {
   return a;
 }
 
+py::tuple surfacePointsToArrays(const std::vector<SurfacePoint>& points) {
+  std::vector<int> q(points.size());
+  std::vector<double> s(points.size()), t(points.size());
+  for (std::size_t i = 0; i < points.size(); ++i) {
+    q[i] = points[i].quad;
+    s[i] = points[i].s;
+    t[i] = points[i].t;
+  }
+  return py::make_tuple(toArray(q), toArray(s), toArray(t));
+}
+
 py::list facesToList(const std::vector<std::vector<int>>& faces) {
   py::list out;
   for (const auto& f : faces) {

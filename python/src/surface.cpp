@@ -813,14 +813,9 @@ void bindSurface(py::module_& m) {
       .def(
           "feet",
           [](const FootModels& f) {
-            std::vector<int> q(f.models.size());
-            std::vector<double> s(f.models.size()), t(f.models.size());
-            for (std::size_t i = 0; i < f.models.size(); ++i) {
-              q[i] = f.models[i].foot.quad;
-              s[i] = f.models[i].foot.s;
-              t[i] = f.models[i].foot.t;
-            }
-            return py::make_tuple(toArray(q), toArray(s), toArray(t));
+            std::vector<SurfacePoint> feet(f.models.size());
+            for (std::size_t i = 0; i < f.models.size(); ++i) feet[i] = f.models[i].foot;
+            return surfacePointsToArrays(feet);
           },
           "feet() -> (quads (n,) int32, s (n,), t (n,)): the foot points the models belong to.")
       .def("__repr__", [](const FootModels& f) {
@@ -943,7 +938,8 @@ void bindSurface(py::module_& m) {
           },
           py::arg("points"), py::kw_only(), py::arg("threads") = 0, py::arg("seeds") = py::none(),
           py::arg("certified") = false, py::arg("models") = py::none(), py::arg("keep_models") = false,
-          "closest_points(points, *, threads=0, seeds=None, certified=False) -> dict of numpy arrays for the rows of `points` "
+          "closest_points(points, *, threads=0, seeds=None, certified=False, models=None, keep_models=False) -> dict of "
+          "numpy arrays for the rows of `points` "
           "((n, 3), mm):\n"
           "  distance (n,) mm, signed_distance (n,) mm, quad (n,) int32, s (n,), t (n,), position (n, 3) mm,\n"
           "  normal (n, 3), status (n,) int8 (carpus.Status codes, 0 = Success), iterations (n,) int32,\n"

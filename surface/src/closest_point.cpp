@@ -586,6 +586,14 @@ struct SurfaceQuery::Impl {
     return out;
   }
 
+  // Local refinement from a checked seed (checkSeedModel), its model used when it has one; the
+  // answer's model into `model` when non-null.
+  ClosestPoint fromSeed(const Eigen::Vector3d& x, const FootModel& seed, FootModel* model) const {
+    const Refined r = refine(x, seed.foot, nullptr, seed.hasModel() ? &seed : nullptr);
+    writeModel(r, model);
+    return finish(x, r, 1);
+  }
+
   // The FootModel of a refined foot (chart -1 when its last step left no model).
   static void writeModel(const Refined& r, FootModel* m) {
     if (!m) return;
@@ -958,7 +966,8 @@ void checkFinite(const Eigen::Vector3d& x, Eigen::Index row) {
 }
 
 // A batch with one seed per row: the counts agree and every row is finite (named otherwise).
-void checkSeededBatch(const Eigen::Ref<const Eigen::MatrixX3d>& X, const std::vector<SurfacePoint>& seeds) {
+template <typename Seed>  // SurfacePoint or FootModel
+void checkSeededBatch(const Eigen::Ref<const Eigen::MatrixX3d>& X, const std::vector<Seed>& seeds) {
   if (seeds.size() != static_cast<std::size_t>(X.rows()))
     CARPUS_THROW_INPUT("closest point: ", seeds.size(), " seeds for ", X.rows(), " points");
   for (Eigen::Index i = 0; i < X.rows(); ++i) checkFinite(X.row(i).transpose(), i);
@@ -1033,10 +1042,7 @@ void checkSeedModel(const ManifoldSurface& S, const FootModel& seed, long row) {
 ClosestPoint SurfaceQuery::closestPointFrom(const Eigen::Vector3d& x, const FootModel& seed, FootModel* model) const {
   checkFinite(x, 0);
   checkSeedModel(impl_->surface, seed, -1);
-  const Refined r = impl_->refine(x, seed.foot, nullptr, seed.hasModel() ? &seed : nullptr);
-  ClosestPoint c = impl_->finish(x, r, 1);
-  Impl::writeModel(r, model);
-  return c;
+  return impl_->fromSeed(x, seed, model);
 }
 
 namespace {
@@ -1134,9 +1140,7 @@ std::vector<ClosestPoint> SurfaceQuery::closestPointsFrom(const Eigen::Ref<const
 std::vector<ClosestPoint> SurfaceQuery::closestPointsFrom(const Eigen::Ref<const Eigen::MatrixX3d>& X,
                                                           const std::vector<FootModel>& seeds, int threads,
                                                           std::vector<FootModel>* models) const {
-  if (seeds.size() != static_cast<std::size_t>(X.rows()))
-    CARPUS_THROW_INPUT("closest point: ", seeds.size(), " seeds for ", X.rows(), " points");
-  for (Eigen::Index i = 0; i < X.rows(); ++i) checkFinite(X.row(i).transpose(), i);
+  checkSeededBatch(X, seeds);
   for (std::size_t i = 0; i < seeds.size(); ++i) checkSeedModel(impl_->surface, seeds[i], static_cast<long>(i));
   const int n = static_cast<int>(X.rows());
   std::vector<ClosestPoint> out(n);
@@ -1145,10 +1149,8 @@ std::vector<ClosestPoint> SurfaceQuery::closestPointsFrom(const Eigen::Ref<const
   if (models && models != &seeds) models->resize(n);
   runParallel(threads, n, [&](int begin, int end) {
     for (int i = begin; i < end; ++i) {
-      const FootModel seed = seeds[i];
-      const Refined r = impl_->refine(X.row(i).transpose(), seed.foot, nullptr, seed.hasModel() ? &seed : nullptr);
-      out[i] = impl_->finish(X.row(i).transpose(), r, 1);
-      if (models) Impl::writeModel(r, &(*models)[i]);
+      const FootModel seed = seeds[i];  // a copy: (*models)[i] may be seeds[i]
+      out[i] = impl_->fromSeed(X.row(i).transpose(), seed, models ? &(*models)[i] : nullptr);
     }
   });
   return out;
