@@ -1023,19 +1023,20 @@ namespace {
 // model's chart a corner of the foot's quad, its coordinate inside the chart and all values finite.
 // `row` >= 0 names the batch row.
 void checkSeedModel(const ManifoldSurface& S, const FootModel& seed, long row) {
-  const std::string where = row >= 0 ? "closest point: seed " + std::to_string(row) : std::string("closest point: seed");
+  // The row's name is built only for a message (once per row, it cost ~5% of a warm model query).
+  const auto where = [row] { return row >= 0 ? "closest point: seed " + std::to_string(row) : std::string("closest point: seed"); };
   const SurfacePoint& p = seed.foot;
   if (!p.valid() || p.quad >= S.nQuads())
-    CARPUS_THROW_INPUT(where, " is invalid (quad ", p.quad, ", s ", p.s, ", t ", p.t, ")");
+    CARPUS_THROW_INPUT(where(), " is invalid (quad ", p.quad, ", s ", p.s, ", t ", p.t, ")");
   if (!seed.hasModel()) return;
   const ChartAtlas& atlas = S.atlas();
   bool corner = false;
   for (int k = 0; k < 4; ++k) corner = corner || atlas.corner(p.quad, k).vertex == seed.chart;
-  if (!corner) CARPUS_THROW_INPUT(where, ": its model names chart ", seed.chart, ", not a corner of quad ", p.quad);
+  if (!corner) CARPUS_THROW_INPUT(where(), ": its model names chart ", seed.chart, ", not a corner of quad ", p.quad);
   const bool finite = seed.w.allFinite() && seed.position.allFinite() && seed.du.allFinite() && seed.dv.allFinite() &&
                       seed.duu.allFinite() && seed.duv.allFinite() && seed.dvv.allFinite();
-  if (!finite) CARPUS_THROW_INPUT(where, ": its model has a non-finite value");
-  if (!(seed.w.norm() < 1)) CARPUS_THROW_INPUT(where, ": its model's chart coordinate lies outside the chart (|w| >= 1)");
+  if (!finite) CARPUS_THROW_INPUT(where(), ": its model has a non-finite value");
+  if (!(seed.w.norm() < 1)) CARPUS_THROW_INPUT(where(), ": its model's chart coordinate lies outside the chart (|w| >= 1)");
 }
 }  // namespace
 
