@@ -228,11 +228,17 @@ std::optional<BoneFoot> Bone::closestPoint(const Eigen::Vector3d& x, double maxD
 
 std::optional<BoneFoot> Bone::closestPointSeeded(const Eigen::Vector3d& x, double maxDistance, const BoneFoot& seed,
                                                  BoneFoot* exact) const {
+  return closestPointSeeded(x, maxDistance, FootModel{seed.site}, exact, nullptr);  // a bare foot: no model
+}
+
+std::optional<BoneFoot> Bone::closestPointSeeded(const Eigen::Vector3d& x, double maxDistance, const FootModel& seed,
+                                                 BoneFoot* exact, FootModel* model) const {
   const Impl& m = *impl_;
   if (exact) exact->distance = std::numeric_limits<double>::infinity();
-  if (!m.surface || !seed.site.valid()) {
+  if (!m.surface || !seed.foot.valid()) {
     auto f = closestPoint(x, maxDistance);
     if (exact && f) *exact = *f;
+    if (model && f && m.surface) *model = FootModel{f->site};
     return f;
   }
   if (!x.allFinite()) CARPUS_THROW_INPUT("bone '", m.name, "': closest point of a non-finite point");
@@ -240,8 +246,7 @@ std::optional<BoneFoot> Bone::closestPointSeeded(const Eigen::Vector3d& x, doubl
     if (m.lowerBound(x) > maxDistance) return std::nullopt;
     if (m.bounds.exteriorDistance(x) > maxDistance) return std::nullopt;
   }
-  // The seeded query runs the certified cut-off test itself, only when the refined seed lies beyond.
-  const auto c = m.query->closestPointSeeded(x, seed.site, maxDistance);
+  const auto c = m.query->closestPointSeeded(x, seed, maxDistance, model);
   if (!c) return std::nullopt;
   const BoneFoot f = fromClosest(*c);
   if (exact) *exact = f;

@@ -97,8 +97,10 @@ DistanceMap distanceMap(const PosedBone& A, const std::vector<PosedBone>& others
   std::vector<int> rank(static_cast<std::size_t>(n));
   for (int k = 0; k < n; ++k) rank[static_cast<std::size_t>(order[static_cast<std::size_t>(k)])] = k;
   struct Seed {
-    SurfacePoint site;    // foot on bone j of this sample's query (or the seed it inherited)
-    double lower = 0;     // lower bound of the distance to bone j (the exact one when computed)
+    // Foot on bone j of this sample's query, with the surface's model there (or the seed it
+    // inherited): the next sample's seeded query refines it without an evaluation at the seed.
+    FootModel model;
+    double lower = 0;  // lower bound of the distance to bone j (the exact one when computed)
   };
   std::vector<Seed> seeds(static_cast<std::size_t>(n) * nb);
   constexpr int kChunk = 1024;
@@ -114,18 +116,18 @@ DistanceMap distanceMap(const PosedBone& A, const std::vector<PosedBone>& others
       for (std::size_t j = 0; j < nb; ++j) {
         if (!active[j]) continue;
         Seed& sd = seeds[static_cast<std::size_t>(i) * nb + j];
-        BoneFoot seed;
         if (warm) {
           const Seed& ps = seeds[static_cast<std::size_t>(p) * nb + j];
-          seed.site = ps.site;
-          sd.site = ps.site;
+          sd.model = ps.model;
           sd.lower = ps.lower - h;
           if (sd.lower > options.maxDistance) continue;  // proven far, no query
         }
         BoneFoot exact;
-        const auto foot = others[j].bone->closestPointSeeded(toBone[j].apply(x), options.maxDistance, seed, &exact);
+        // The seed is the inherited model (a copy: the query writes the answer's model into sd.model).
+        const FootModel seed = sd.model;
+        const auto foot =
+            others[j].bone->closestPointSeeded(toBone[j].apply(x), options.maxDistance, seed, &exact, &sd.model);
         if (std::isfinite(exact.distance)) {
-          sd.site = exact.site;
           sd.lower = exact.distance;
         } else {
           sd.lower = options.maxDistance;  // rejected by a bound: farther than the cut-off

@@ -903,11 +903,8 @@ void bindSurface(py::module_& m) {
             const FootModels* seedModels = nullptr;
             if (!models.is_none()) {
               if (warm) CARPUS_THROW_INPUT("closest_points: give seeds or models, not both");
-              if (certified) CARPUS_THROW_INPUT("closest_points: models seed local warm queries; certified=True takes seeds");
               seedModels = &models.cast<const FootModels&>();
             }
-            if (keepModels && warm && certified)
-              CARPUS_THROW_INPUT("closest_points: keep_models is for cold queries and local warm queries, not certified ones");
             if (warm) {
               const py::tuple st = seeds.cast<py::tuple>();
               if (st.size() != 3) CARPUS_THROW_INPUT("closest_points: seeds must be a tuple (quads, s, t)");
@@ -919,15 +916,16 @@ void bindSurface(py::module_& m) {
               py::gil_scoped_release release;
               std::vector<FootModel>* out = keepModels ? &kept.models : nullptr;
               if (seedModels) {
-                r = Q.closestPointsFrom(X, seedModels->models, threads, out);
+                r = certified ? Q.closestPointsSeeded(X, seedModels->models, threads, out)
+                              : Q.closestPointsFrom(X, seedModels->models, threads, out);
               } else if (!warm) {
                 r = Q.closestPoints(X, threads, out);
-              } else if (certified) {
-                r = Q.closestPointsSeeded(X, seedPoints, threads);
-              } else if (keepModels) {
+              } else if (keepModels) {  // bare seeds that start a chain of models
                 std::vector<FootModel> bare(seedPoints.size());
                 for (std::size_t i = 0; i < seedPoints.size(); ++i) bare[i].foot = seedPoints[i];
-                r = Q.closestPointsFrom(X, bare, threads, out);
+                r = certified ? Q.closestPointsSeeded(X, bare, threads, out) : Q.closestPointsFrom(X, bare, threads, out);
+              } else if (certified) {
+                r = Q.closestPointsSeeded(X, seedPoints, threads);
               } else {
                 r = Q.closestPointsFrom(X, seedPoints, threads);
               }
@@ -948,8 +946,8 @@ void bindSurface(py::module_& m) {
           "released. seeds=(quads, s, t) warm-starts row i from seed i: a local refinement, or with certified=True "
           "the global answer searched from the seed's (the cold query's or closer; without seeds every query "
           "is global). keep_models=True adds 'models', a carpus.FootModels of the answers; models=that object "
-          "(from a call on this query) warm-starts row i from model i like seeds, one surface evaluation "
-          "fewer per row. Raises InvalidInput naming the first non-finite row or bad seed.")
+          "(from a call on this query) warm-starts row i from model i like seeds (with certified=True too), one "
+          "surface evaluation fewer per row. Raises InvalidInput naming the first non-finite row or bad seed.")
       .def(
           "intersect",
           [](const SurfaceQuery& Q, const py::object& origin, const py::object& direction, double tMin, double tMax) {

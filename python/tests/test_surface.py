@@ -271,8 +271,16 @@ def test_foot_models_seed_warm_queries_to_the_same_answers(genus2_surface):
     assert len(c["models"]) == len(X)
     with pytest.raises(carpus.InvalidInput, match="not both"):
         Q.closest_points(X, seeds=seeds, models=models)
-    with pytest.raises(carpus.InvalidInput, match="certified"):
-        Q.closest_points(X, models=models, certified=True)
+    # Certified queries take models too: the global answers, and their own models for the next call.
+    cold_now = Q.closest_points(X)
+    g = Q.closest_points(X, models=models, certified=True, keep_models=True)
+    assert np.all(g["distance"] <= cold_now["distance"] + 1e-12)
+    assert np.abs(g["distance"] - cold_now["distance"]).max() <= 1e-9
+    assert len(g["models"]) == len(X)
+    g2 = Q.closest_points(X, models=g["models"], certified=True, threads=2)
+    assert np.abs(g2["distance"] - g["distance"]).max() <= 1e-12
+    h = Q.closest_points(X, seeds=seeds, certified=True, keep_models=True)
+    assert np.abs(h["distance"] - g["distance"]).max() <= 1e-12 and len(h["models"]) == len(X)
     with pytest.raises(carpus.InvalidInput, match="seeds for"):
         Q.closest_points(X[:10], models=models)
 

@@ -594,6 +594,10 @@ struct SurfaceQuery::Impl {
     return finish(x, r, 1);
   }
 
+  // The certified global search after the seed's region was refined (`warm`), with the cut-off.
+  std::optional<ClosestPoint> seeded(const SurfaceQuery& self, const Eigen::Vector3d& x, const Refined& warm,
+                                     double maxDistance, FootModel* model) const;
+
   // The FootModel of a refined foot (chart -1 when its last step left no model).
   static void writeModel(const Refined& r, FootModel* m) {
     if (!m) return;
@@ -993,6 +997,13 @@ ClosestPoint SurfaceQuery::closestPoint(const Eigen::Vector3d& x) const {
   return impl_->query(x, std::numeric_limits<double>::infinity(), cands);
 }
 
+std::optional<ClosestPoint> SurfaceQuery::Impl::seeded(const SurfaceQuery& self, const Eigen::Vector3d& x,
+                                                       const Refined& warm, double maxDistance, FootModel* model) const {
+  // A refined seed within the cut-off proves the surface is: the culling test is needed only beyond.
+  if (!(warm.distance2 <= maxDistance * maxDistance) && !self.mayBeWithin(x, maxDistance)) return std::nullopt;
+  return query(x, std::sqrt(warm.distance2), candidateBuffer(), &warm, model);
+}
+
 ClosestPoint SurfaceQuery::closestPointSeeded(const Eigen::Vector3d& x, const SurfacePoint& seed) const {
   // No cut-off: the cut-off test never runs and there is always an answer.
   return *closestPointSeeded(x, seed, std::numeric_limits<double>::infinity());
@@ -1004,11 +1015,7 @@ std::optional<ClosestPoint> SurfaceQuery::closestPointSeeded(const Eigen::Vector
   requireIndex(impl_->scene);
   if (!seed.valid() || seed.quad >= impl_->surface.nQuads())
     CARPUS_THROW_INPUT("closest point: invalid seed (quad ", seed.quad, ", s ", seed.s, ", t ", seed.t, ")");
-  const Refined warm = impl_->refine(x, seed);
-  // A refined seed within the cut-off proves the surface is: the culling test is needed only beyond.
-  if (!(warm.distance2 <= maxDistance * maxDistance) && !mayBeWithin(x, maxDistance)) return std::nullopt;
-  std::vector<Candidate>& cands = candidateBuffer();
-  return impl_->query(x, std::sqrt(warm.distance2), cands, &warm);
+  return impl_->seeded(*this, x, impl_->refine(x, seed), maxDistance, nullptr);
 }
 
 ClosestPoint SurfaceQuery::closestPointFrom(const Eigen::Vector3d& x, const SurfacePoint& seed) const {
@@ -1039,6 +1046,15 @@ void checkSeedModel(const ManifoldSurface& S, const FootModel& seed, long row) {
   if (!(seed.w.norm() < 1)) CARPUS_THROW_INPUT(where(), ": its model's chart coordinate lies outside the chart (|w| >= 1)");
 }
 }  // namespace
+
+std::optional<ClosestPoint> SurfaceQuery::closestPointSeeded(const Eigen::Vector3d& x, const FootModel& seed,
+                                                             double maxDistance, FootModel* model) const {
+  checkFinite(x, 0);
+  requireIndex(impl_->scene);
+  checkSeedModel(impl_->surface, seed, -1);
+  return impl_->seeded(*this, x, impl_->refine(x, seed.foot, nullptr, seed.hasModel() ? &seed : nullptr), maxDistance,
+                       model);
+}
 
 ClosestPoint SurfaceQuery::closestPointFrom(const Eigen::Vector3d& x, const FootModel& seed, FootModel* model) const {
   checkFinite(x, 0);
@@ -1171,6 +1187,34 @@ std::vector<ClosestPoint> SurfaceQuery::closestPointsSeeded(const Eigen::Ref<con
     for (int i = begin; i < end; ++i) {
       const Eigen::Vector3d x = X.row(i).transpose();
       out[i] = seeds[i].valid() ? closestPointSeeded(x, seeds[i]) : closestPoint(x);
+    }
+  });
+  return out;
+}
+
+std::vector<ClosestPoint> SurfaceQuery::closestPointsSeeded(const Eigen::Ref<const Eigen::MatrixX3d>& X,
+                                                            const std::vector<FootModel>& seeds, int threads,
+                                                            std::vector<FootModel>* models) const {
+  checkSeededBatch(X, seeds);
+  requireIndex(impl_->scene);
+  for (std::size_t i = 0; i < seeds.size(); ++i)
+    if (seeds[i].foot.valid()) checkSeedModel(impl_->surface, seeds[i], static_cast<long>(i));
+  const int n = static_cast<int>(X.rows());
+  std::vector<ClosestPoint> out(n);
+  // As in closestPointsFrom, `models` may be the seeds' own vector (each row reads its seed first).
+  if (models && models != &seeds) models->resize(n);
+  runParallel(threads, n, [&](int begin, int end) {
+    for (int i = begin; i < end; ++i) {
+      const Eigen::Vector3d x = X.row(i).transpose();
+      const FootModel seed = seeds[i];
+      FootModel* model = models ? &(*models)[i] : nullptr;
+      if (!seed.foot.valid()) {
+        out[i] = impl_->query(x, std::numeric_limits<double>::infinity(), candidateBuffer(), nullptr, model);
+        continue;
+      }
+      const double inf = std::numeric_limits<double>::infinity();
+      out[i] = *impl_->seeded(*this, x, impl_->refine(x, seed.foot, nullptr, seed.hasModel() ? &seed : nullptr), inf,
+                              model);
     }
   });
   return out;

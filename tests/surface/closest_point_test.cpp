@@ -460,6 +460,71 @@ TEST(ClosestPoint, FootModelsOfOtherPointsOnlyCostIterations) {
   EXPECT_GT(compared, 0.9 * n);
 }
 
+// The certified seeded query from a neighbour's model (as the joint-space maps chain their samples):
+// the global answer of the bare-foot seeded query and of the cold query, a model of that answer,
+// and the cut-off's nullopt leaving the caller's model as it was.
+TEST(ClosestPoint, CertifiedQueriesSeededFromNeighbourModelsGiveTheGlobalAnswer) {
+  const ManifoldSurface S = makeSurface(genus1Mesh());
+  const SurfaceQuery Q(S);
+  std::mt19937 rng(12);
+  std::uniform_real_distribution<double> u(0.3, 3.0);
+  std::normal_distribution<double> g(0, 1);
+  const int n = 600;
+  const auto sites = randomPoints(S.nQuads(), n, 8);
+  Eigen::MatrixX3d X(n, 3), Y(n, 3);
+  for (int i = 0; i < n; ++i) {
+    X.row(i) = (S.position(sites[i]) + u(rng) * S.normal(sites[i])).transpose();
+    // The neighbour: 0.4 mm away in a random direction.
+    Y.row(i) = X.row(i) + 0.4 * Eigen::RowVector3d(g(rng), g(rng), g(rng)).normalized();
+  }
+  std::vector<FootModel> models;
+  const auto atX = Q.closestPoints(X, 1, &models);
+  int withModel = 0;
+  for (int i = 0; i < n; ++i) {
+    const Eigen::Vector3d y = Y.row(i).transpose();
+    withModel += models[i].hasModel();
+    FootModel out;
+    const auto fromModel = Q.closestPointSeeded(y, models[i], 10.0, &out);
+    const auto fromFoot = Q.closestPointSeeded(y, atX[i].foot, 10.0);
+    const ClosestPoint cold = Q.closestPoint(y);
+    ASSERT_TRUE(fromModel && fromFoot) << "row " << i;
+    EXPECT_NEAR(fromModel->distance, fromFoot->distance, 1e-12) << "row " << i;
+    // Certified: never farther than the cold global search (closer only where its clustering misses).
+    EXPECT_LE(fromModel->distance, cold.distance + 1e-12) << "row " << i;
+    EXPECT_NEAR((fromModel->position - fromFoot->position).norm(), 0.0, 1e-9) << "row " << i;
+    // The answer's model: its foot, and the surface's position there.
+    EXPECT_EQ(out.foot.quad, fromModel->foot.quad) << "row " << i;
+    EXPECT_NEAR(out.foot.s, fromModel->foot.s, 1e-15) << "row " << i;
+    EXPECT_NEAR(out.foot.t, fromModel->foot.t, 1e-15) << "row " << i;
+    if (out.hasModel()) EXPECT_NEAR((out.position - fromModel->position).norm(), 0.0, 1e-12) << "row " << i;
+  }
+  EXPECT_GT(withModel, 0.95 * n);
+  // The batch: the single queries' answers for any thread count, its models written in place, and a
+  // row without a foot (quad -1) answered by the cold search.
+  std::vector<FootModel> batch = models;
+  batch[3] = FootModel{};
+  const auto one = Q.closestPointsSeeded(Y, models, 1);
+  const auto two = Q.closestPointsSeeded(Y, batch, 2, &batch);
+  for (int i = 0; i < n; ++i) {
+    const auto single = Q.closestPointSeeded(Y.row(i).transpose(), models[i], std::numeric_limits<double>::infinity());
+    EXPECT_EQ(one[i].distance, single->distance) << "row " << i;
+    if (i != 3) EXPECT_EQ(two[i].distance, single->distance) << "row " << i;
+    EXPECT_EQ(batch[i].foot.quad, two[i].foot.quad) << "row " << i;
+  }
+  EXPECT_EQ(two[3].distance, Q.closestPoint(Y.row(3).transpose()).distance);
+  EXPECT_TRUE(batch[3].hasModel());
+  // Beyond the cut-off: nullopt, and the output model untouched.
+  const Eigen::Vector3d far(1000, 0, 0);
+  FootModel untouched;
+  untouched.chart = -7;  // a marker no query writes
+  EXPECT_FALSE(Q.closestPointSeeded(far, models[0], 1.0, &untouched).has_value());
+  EXPECT_EQ(untouched.chart, -7);
+  // An inconsistent model is refused, as in the local queries.
+  FootModel bad = models[0];
+  bad.w = Eigen::Vector2d(0.9, 0.9);
+  EXPECT_THROW(Q.closestPointSeeded(Y.row(0).transpose(), bad, 10.0), InvalidInput);
+}
+
 TEST(ClosestPoint, InconsistentFootModelsAreRejectedNamingTheRow) {
   const ManifoldSurface S = makeSurface(genus1Mesh());
   const SurfaceQuery Q(S);

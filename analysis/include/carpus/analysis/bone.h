@@ -72,6 +72,12 @@ class Bone {
   /// maxDistance), and +inf when the point was rejected by a bound.
   std::optional<BoneFoot> closestPointSeeded(const Eigen::Vector3d& x, double maxDistance, const BoneFoot& seed,
                                              BoneFoot* exact = nullptr) const;
+  /// As above, seeded with a model of this bone's surface at a neighbour's foot (FootModel): the
+  /// seed's region is refined without an evaluation at the seed, to the same answer. `model`, when
+  /// given, receives the answer's model whenever `exact` receives a distance (a bare foot, chart -1,
+  /// when the answer came without a seed); it is left as it was otherwise. Mesh bones ignore the seed.
+  std::optional<BoneFoot> closestPointSeeded(const Eigen::Vector3d& x, double maxDistance, const FootModel& seed,
+                                             BoneFoot* exact, FootModel* model) const;
   /// A traversal of the sample graph (edges of triangles()) in which every sample but the first of
   /// each connected component follows a neighbour: order[k] is the k-th sample, parent[i] the
   /// neighbour it follows (-1 for the first). Depends only on the bone; used for warm starts.

@@ -99,6 +99,12 @@ class SurfaceQuery {
   /// otherwise the same answer as closestPointSeeded, which may then lie beyond maxDistance.
   std::optional<ClosestPoint> closestPointSeeded(const Eigen::Vector3d& x, const SurfacePoint& seed,
                                                  double maxDistance) const;
+  /// closestPointSeeded from a seed model (e.g. a neighbouring query's, on this surface): the seed's
+  /// region is refined from the model without an evaluation at the seed; the same certified answer.
+  /// `model`, when given, receives the answer's model (untouched when nullopt is returned). Throws
+  /// InvalidInput for an inconsistent model (as closestPointFrom).
+  std::optional<ClosestPoint> closestPointSeeded(const Eigen::Vector3d& x, const FootModel& seed, double maxDistance,
+                                                 FootModel* model = nullptr) const;
   /// Local refinement from a seed (e.g. the previous foot point): no BVH query. Finds the closest
   /// point of the region around the seed; the global answer when the seed is near it.
   ClosestPoint closestPointFrom(const Eigen::Vector3d& x, const SurfacePoint& seed) const;
@@ -127,6 +133,12 @@ class SurfaceQuery {
   /// thread count. Throws InvalidInput naming the first non-finite row or out-of-range seed.
   std::vector<ClosestPoint> closestPointsSeeded(const Eigen::Ref<const Eigen::MatrixX3d>& X,
                                                 const std::vector<SurfacePoint>& seeds, int threads = 0) const;
+  /// The same from seed models (closestPointSeeded with a FootModel per row; a row whose foot is not
+  /// valid() gets closestPoint's answer); `models`, when given, receives the answers' models and may
+  /// be the seeds' own vector. Throws InvalidInput naming the first non-finite row or bad seed.
+  std::vector<ClosestPoint> closestPointsSeeded(const Eigen::Ref<const Eigen::MatrixX3d>& X,
+                                                const std::vector<FootModel>& seeds, int threads,
+                                                std::vector<FootModel>* models = nullptr) const;
 
   /// First intersection of the ray origin + t d, t in [tMin, tMax], with the smooth surface
   /// (Embree hit on the tessellation refined by Newton). d need not be unit.
