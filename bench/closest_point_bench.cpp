@@ -3,7 +3,8 @@
 // (b) carpus smooth closest point, cold start (batch API: Morton order, finite radius from the
 // previous answer), (c) carpus warm start from previous foot points (local), (c'') the same from the
 // feet's models (FootModel: no evaluation at the seed), (c') the same seeds with the global
-// certificate (closestPointsSeeded), (d) accuracy of (b), (c), (c'') and (c')
+// certificate (closestPointsSeeded), (c-model) that from the models, (d) accuracy of (b), (c), (c''),
+// (c') and (c-model)
 // against a double-precision exhaustive reference (dense (quad, s, t) grid + Newton) on a subset.
 // Queries: random points within +-2 mm of the surface, in random order (the batch API sorts them
 // spatially itself); 1,000,000 or CARPUS_BENCH_QUERIES. Each run processes the whole set once (real
@@ -141,19 +142,24 @@ void BM_SmoothClosestPointWarm(benchmark::State& state) { runWarm(state, &Setup:
 void BM_SmoothClosestPointWarmModel(benchmark::State& state) { runWarm(state, &Setup::models); }
 
 // (c') The warm start with the global certificate (closestPointsSeeded: the seed's region first,
-// then the same candidate search as the cold query, bounded by the refined seed's distance).
-void BM_SmoothClosestPointWarmCertified(benchmark::State& state) {
+// then the same candidate search as the cold query, bounded by the refined seed's distance), from the
+// bare feet or (c-model) from their models.
+template <typename Seed>
+void runCertified(benchmark::State& state, const std::vector<Seed> Setup::*seeds) {
   Setup& s = setup(static_cast<int>(state.range(0)));
   const int threads = static_cast<int>(state.range(1));
   std::vector<ClosestPoint> r;
   for (auto _ : state) {
-    r = s.query->closestPointsSeeded(s.Xmoved, s.seeds, threads);
+    r = s.query->closestPointsSeeded(s.Xmoved, s.*seeds, threads);
     benchmark::DoNotOptimize(r.data());
   }
   state.SetItemsProcessed(state.iterations() * s.X.rows());
   state.counters["threads"] = threads;
   countIterations(state, r);
 }
+
+void BM_SmoothClosestPointWarmCertified(benchmark::State& state) { runCertified(state, &Setup::seeds); }
+void BM_SmoothClosestPointWarmCertifiedModel(benchmark::State& state) { runCertified(state, &Setup::models); }
 
 // Building the index (tessellation, error bounds, Embree BVH) of the 512-quad surface.
 void BM_BuildIndex(benchmark::State& state) {
@@ -174,7 +180,7 @@ void BM_AccuracyAgainstExhaustive(benchmark::State& state) {
       for (int j = 0; j <= grid; ++j) sites.push_back({q, double(i) / grid, double(j) / grid});
   Eigen::MatrixX3d P(static_cast<Eigen::Index>(sites.size()), 3);
   for (std::size_t k = 0; k < sites.size(); ++k) P.row(static_cast<Eigen::Index>(k)) = S.position(sites[k]).transpose();
-  double worstCold = 0, worstWarm = 0, worstWarmModel = 0, worstCertified = 0;
+  double worstCold = 0, worstWarm = 0, worstWarmModel = 0, worstCertified = 0, worstCertifiedModel = 0;
   for (auto _ : state) {
     const auto cold = s.query->closestPoints(s.X.topRows(n), 1);
     const std::vector<SurfacePoint> seeds(s.seeds.begin(), s.seeds.begin() + n);
@@ -182,6 +188,7 @@ void BM_AccuracyAgainstExhaustive(benchmark::State& state) {
     const std::vector<FootModel> models(s.models.begin(), s.models.begin() + n);
     const auto warmModel = s.query->closestPointsFrom(s.Xmoved.topRows(n), models, 1);
     const auto certified = s.query->closestPointsSeeded(s.Xmoved.topRows(n), seeds, 1);
+    const auto certifiedModel = s.query->closestPointsSeeded(s.Xmoved.topRows(n), models, 1);
     for (int i = 0; i < n; ++i) {
       for (int pass = 0; pass < 2; ++pass) {
         const Eigen::Vector3d x = (pass == 0 ? s.X : s.Xmoved).row(i).transpose();
@@ -202,6 +209,7 @@ void BM_AccuracyAgainstExhaustive(benchmark::State& state) {
           worstWarm = std::max(worstWarm, std::abs(warm[i].distance - ref));
           worstWarmModel = std::max(worstWarmModel, std::abs(warmModel[i].distance - ref));
           worstCertified = std::max(worstCertified, std::abs(certified[i].distance - ref));
+          worstCertifiedModel = std::max(worstCertifiedModel, std::abs(certifiedModel[i].distance - ref));
         }
       }
     }
@@ -210,6 +218,7 @@ void BM_AccuracyAgainstExhaustive(benchmark::State& state) {
   state.counters["max_err_warm_mm"] = worstWarm;
   state.counters["max_err_warm_model_mm"] = worstWarmModel;
   state.counters["max_err_warm_certified_mm"] = worstCertified;
+  state.counters["max_err_warm_certified_model_mm"] = worstCertifiedModel;
 }
 
 }  // namespace
@@ -220,6 +229,7 @@ BENCHMARK(BM_SmoothClosestPointColdExact)->Args({4, 1})->Unit(benchmark::kMillis
 BENCHMARK(BM_SmoothClosestPointWarm)->Args({4, 1})->Args({4, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
 BENCHMARK(BM_SmoothClosestPointWarmModel)->Args({4, 1})->Args({4, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
 BENCHMARK(BM_SmoothClosestPointWarmCertified)->Args({4, 1})->Args({4, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
+BENCHMARK(BM_SmoothClosestPointWarmCertifiedModel)->Args({4, 1})->Args({4, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
 BENCHMARK(BM_BuildIndex)->Arg(3)->Arg(4)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_AccuracyAgainstExhaustive)->Arg(4)->Unit(benchmark::kMillisecond)->Iterations(1);
 BENCHMARK_MAIN();
