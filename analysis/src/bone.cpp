@@ -246,6 +246,7 @@ std::optional<BoneFoot> Bone::closestPointSeeded(const Eigen::Vector3d& x, doubl
     if (m.lowerBound(x) > maxDistance) return std::nullopt;
     if (m.bounds.exteriorDistance(x) > maxDistance) return std::nullopt;
   }
+  // The seeded query runs the certified cut-off test itself, only when the refined seed lies beyond.
   const auto c = m.query->closestPointSeeded(x, seed, maxDistance, model);
   if (!c) return std::nullopt;
   const BoneFoot f = fromClosest(*c);

@@ -586,10 +586,14 @@ struct SurfaceQuery::Impl {
     return out;
   }
 
-  // Local refinement from a checked seed (checkSeedModel), its model used when it has one; the
-  // answer's model into `model` when non-null.
+  // The seed's region refined from a checked seed (checkSeedModel), from its model when it has one.
+  Refined refineFrom(const Eigen::Vector3d& x, const FootModel& seed) const {
+    return refine(x, seed.foot, nullptr, seed.hasModel() ? &seed : nullptr);
+  }
+
+  // Local refinement from a checked seed (refineFrom); the answer's model into `model` when non-null.
   ClosestPoint fromSeed(const Eigen::Vector3d& x, const FootModel& seed, FootModel* model) const {
-    const Refined r = refine(x, seed.foot, nullptr, seed.hasModel() ? &seed : nullptr);
+    const Refined r = refineFrom(x, seed);
     writeModel(r, model);
     return finish(x, r, 1);
   }
@@ -1052,8 +1056,7 @@ std::optional<ClosestPoint> SurfaceQuery::closestPointSeeded(const Eigen::Vector
   checkFinite(x, 0);
   requireIndex(impl_->scene);
   checkSeedModel(impl_->surface, seed, -1);
-  return impl_->seeded(*this, x, impl_->refine(x, seed.foot, nullptr, seed.hasModel() ? &seed : nullptr), maxDistance,
-                       model);
+  return impl_->seeded(*this, x, impl_->refineFrom(x, seed), maxDistance, model);
 }
 
 ClosestPoint SurfaceQuery::closestPointFrom(const Eigen::Vector3d& x, const FootModel& seed, FootModel* model) const {
@@ -1203,18 +1206,14 @@ std::vector<ClosestPoint> SurfaceQuery::closestPointsSeeded(const Eigen::Ref<con
   std::vector<ClosestPoint> out(n);
   // As in closestPointsFrom, `models` may be the seeds' own vector (each row reads its seed first).
   if (models && models != &seeds) models->resize(n);
+  const double inf = std::numeric_limits<double>::infinity();  // no cut-off: always an answer
   runParallel(threads, n, [&](int begin, int end) {
     for (int i = begin; i < end; ++i) {
       const Eigen::Vector3d x = X.row(i).transpose();
-      const FootModel seed = seeds[i];
+      const FootModel seed = seeds[i];  // a copy: (*models)[i] may be seeds[i]
       FootModel* model = models ? &(*models)[i] : nullptr;
-      if (!seed.foot.valid()) {
-        out[i] = impl_->query(x, std::numeric_limits<double>::infinity(), candidateBuffer(), nullptr, model);
-        continue;
-      }
-      const double inf = std::numeric_limits<double>::infinity();
-      out[i] = *impl_->seeded(*this, x, impl_->refine(x, seed.foot, nullptr, seed.hasModel() ? &seed : nullptr), inf,
-                              model);
+      out[i] = seed.foot.valid() ? *impl_->seeded(*this, x, impl_->refineFrom(x, seed), inf, model)
+                                 : impl_->query(x, inf, candidateBuffer(), nullptr, model);
     }
   });
   return out;
