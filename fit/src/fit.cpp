@@ -548,10 +548,15 @@ bool solveLevel(const std::vector<SparseWeights>& rows, const std::vector<Surfac
 // objective at x (g = N x - rhs of the undamped system); its fixed point is the same as that of the
 // full iteration, and it costs one pass over the rows and one solve instead of an assembly and a
 // factorisation. Returns false (X untouched) when the cache holds no factor for the same free DOFs.
+//
+// `lift`, for level 2: the rows are `lift`'s control-point rows (controlPointWeights, a quarter of the
+// cost of manifoldVertexWeights), the residuals are taken on its control points, and the gradient is
+// carried to the manifold vertices through each chart's patch operator F_v (control points of v =
+// F_v times its columns' vertices): g = sum_v F_v^T g_v, the same gradient as from the vertex rows.
 bool chordStep(const std::vector<SparseWeights>& rows, const Eigen::MatrixX3d& normals, double tau,
                const Eigen::VectorXd& w, const Eigen::MatrixX3d& D, const Sparse& reg,
                const std::vector<int>& freeIndex, int nFree, Eigen::MatrixX3d& X, SolveCache& cache,
-               const Eigen::MatrixX3d* regRhs = nullptr) {
+               const Eigen::MatrixX3d* regRhs = nullptr, const ManifoldSurface* lift = nullptr) {
   const bool coupled = tau < 1.0;
   const int b = coupled ? 3 : 1;
   if (!cache.factored || !cache.solver || cache.b != b || cache.freeIndex != freeIndex) return false;
@@ -561,17 +566,36 @@ bool chordStep(const std::vector<SparseWeights>& rows, const Eigen::MatrixX3d& n
     for (int c = 0; c < 3; ++c) dofSlot(g, coupled, f, c) += v[c];
   };
   const Eigen::Index n = static_cast<Eigen::Index>(rows.size());
+  Eigen::MatrixX3d liftedCP;  // with `lift`: its control points (row-major there), the rows' unknowns
+  if (lift) liftedCP = lift->controlPoints();
+  const Eigen::MatrixX3d& Y = lift ? liftedCP : X;
+  Eigen::MatrixX3d gLift;  // with `lift`: the gradient over the control points
+  if (lift) gLift.setZero(Y.rows(), 3);
   for (Eigen::Index r = 0; r < n; ++r) {
     if (!(w[r] > 0)) continue;
     Eigen::RowVector3d res = -D.row(r);
-    for (const auto& [i, a] : rows[r]) res += a * X.row(i);
+    for (const auto& [i, a] : rows[r]) res += a * Y.row(i);
     if (coupled) {
       const Eigen::RowVector3d nr = normals.row(r);
       res = tau * res + ((1 - tau) * nr.dot(res)) * nr;
     }
     res *= w[r];
-    for (const auto& [i, a] : rows[r])
-      if (freeIndex[i] >= 0) add(freeIndex[i], a * res);
+    if (lift) {
+      for (const auto& [i, a] : rows[r]) gLift.row(i) += a * res;
+    } else {
+      for (const auto& [i, a] : rows[r])
+        if (freeIndex[i] >= 0) add(freeIndex[i], a * res);
+    }
+  }
+  if (lift) {
+    const SurfaceTopology& T = lift->topology();
+    const Eigen::Index nc = T.nControlPerPatch();
+    for (int v = 0; v < lift->nCharts(); ++v) {
+      const std::vector<int>& cols = T.patchColumns[static_cast<std::size_t>(v)];
+      const Eigen::MatrixX3d up = T.patchOperator[static_cast<std::size_t>(v)].transpose() * gLift.middleRows(v * nc, nc);
+      for (std::size_t c = 0; c < cols.size(); ++c)
+        if (freeIndex[cols[c]] >= 0) add(freeIndex[cols[c]], up.row(static_cast<Eigen::Index>(c)));
+    }
   }
   for (int k = 0; k < reg.outerSize(); ++k)
     for (Sparse::InnerIterator it(reg, k); it; ++it)
@@ -1206,12 +1230,29 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
         const int minPts = o.minPointsPerPatch > 0 ? o.minPointsPerPatch : S.options().grid * S.options().grid;
         patchesFitted = fitPatchesSeed(S, Dl, P, o, minPts);
       } else {
+        // Point-to-plane on the polyhedron levels; level 3 stays point-to-point: its coupled x, y, z
+        // system (3 x 25 unknowns per chart) costs ~10x more to factorise than three right-hand sides.
+        const double tau = o.scheme == Scheme::Robust && level <= 2 ? o.tangentWeight : 1.0;
+        // Chord steps with the factor of the level's last full solve. Level 3 after its first iteration
+        // (its ~15k x 15k factorisation is most of an iteration; on dense scans the second step is
+        // undone anyway, now at a sixth of the cost). Level 2 with point-to-plane residuals (the dense
+        // preset) once a step changed the RMS by less than 20% (after the first, large, step the feet
+        // move too far for the old matrix); a level-2 chord step that makes the fit worse is taken
+        // again as a full solve. Not at a point-to-point level 2: on a sparse noise-free phantom lunate
+        // the chord path re-weighted for 11 iterations instead of 6 and ended at a plain RMS of 0.053
+        // instead of 0.049 mm (docs/fit.md). Level 1's system is tiny.
+        const bool chordWanted = o.scheme == Scheme::Robust && o.chordSteps && it > 1 &&
+                                 (level == 3 || (level == 2 && tau < 1.0 && !fullStep && lastChange < 0.2));
+        // A level-2 chord step needs only the gradient: from control-point rows, lifted to the
+        // vertices through the patch operators (chordStep), instead of the vertex rows.
+        bool liftedRows = level == 2 && chordWanted && solveCache.factored;
+        auto weightRows = [&](const SurfacePoint& f) {
+          return level == 1 ? S.generatorVertexWeights(f)
+                 : level == 2 && !liftedRows ? S.manifoldVertexWeights(f)
+                                             : S.controlPointWeights(f);
+        };
         std::vector<SparseWeights> rows(n);
-        tbb::parallel_for(Eigen::Index(0), n, [&](Eigen::Index r) {
-          rows[r] = level == 1 ? S.generatorVertexWeights(P.feet[r])
-                    : level == 2 ? S.manifoldVertexWeights(P.feet[r])
-                                 : S.controlPointWeights(P.feet[r]);
-        });
+        tbb::parallel_for(Eigen::Index(0), n, [&](Eigen::Index r) { rows[r] = weightRows(P.feet[r]); });
         Eigen::MatrixX3d X;
         Sparse patchReg;  // level 3: the thin-plate term of the fitted patches
         std::vector<int> freeIndex;
@@ -1272,32 +1313,23 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
           Wb << w, Eigen::VectorXd::Constant(m, o.boundaryWeight * static_cast<double>(n) / static_cast<double>(m));
           Fb = P.feet;
           Fb.insert(Fb.end(), edgeSites.begin(), edgeSites.end());
-          for (const SurfacePoint& e : edgeSites)
-            rows.push_back(level == 1 ? S.generatorVertexWeights(e)
-                           : level == 2 ? S.manifoldVertexWeights(e)
-                                        : S.controlPointWeights(e));
+          for (const SurfacePoint& e : edgeSites) rows.push_back(weightRows(e));
           target = &Db;
           feet = &Fb;
           normals = &Nb;
           weights = &Wb;
         }
         const double mu = o.scheme == Scheme::Robust ? o.damping : 0.0;
-        // Point-to-plane on the polyhedron levels; level 3 stays point-to-point: its coupled x, y, z
-        // system (3 x 25 unknowns per chart) costs ~10x more to factorise than three right-hand sides.
-        const double tau = o.scheme == Scheme::Robust && level <= 2 ? o.tangentWeight : 1.0;
         const Sparse& reg = level <= 2 ? polyReg : patchReg;
         const Eigen::MatrixX3d* rr = level <= 2 && shapePrior ? &regTarget : nullptr;
-        // Chord steps with the factor of the level's last full solve. Level 3 after its first iteration
-        // (its ~15k x 15k factorisation is most of an iteration; on dense scans the second step is
-        // undone anyway, now at a sixth of the cost). Level 2 with point-to-plane residuals (the dense
-        // preset) once a step changed the RMS by less than 20% (after the first, large, step the feet
-        // move too far for the old matrix); a level-2 chord step that makes the fit worse is taken
-        // again as a full solve. Not at a point-to-point level 2: on a sparse noise-free phantom lunate
-        // the chord path re-weighted for 11 iterations instead of 6 and ended at a plain RMS of 0.053
-        // instead of 0.049 mm (docs/fit.md). Level 1's system is tiny.
-        const bool chord = o.scheme == Scheme::Robust && o.chordSteps && it > 1 &&
-                           (level == 3 || (level == 2 && tau < 1.0 && !fullStep && lastChange < 0.2)) &&
-                           chordStep(rows, *normals, tau, *weights, *target, reg, freeIndex, nFree, X, solveCache, rr);
+        const bool chord = chordWanted && chordStep(rows, *normals, tau, *weights, *target, reg, freeIndex, nFree, X,
+                                                    solveCache, rr, liftedRows ? &S : nullptr);
+        if (!chord && liftedRows) {  // no chord step after all: the full solve needs the vertex rows
+          liftedRows = false;
+          tbb::parallel_for(std::size_t(0), rows.size(), [&](std::size_t r) {
+            rows[r] = weightRows(r < static_cast<std::size_t>(n) ? P.feet[r] : edgeSites[r - static_cast<std::size_t>(n)]);
+          });
+        }
         if (!chord && (nFree == 0 || !solveLevel(rows, *feet, *normals, tau, *weights, *target, reg, mu, freeIndex, nFree, X,
                                       solveCache, rr))) {
           res.status = Status::NumericalIssue;
