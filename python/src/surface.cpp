@@ -915,15 +915,19 @@ void bindSurface(py::module_& m) {
             {
               py::gil_scoped_release release;
               std::vector<FootModel>* out = keepModels ? &kept.models : nullptr;
-              if (seedModels) {
-                r = certified ? Q.closestPointsSeeded(X, seedModels->models, threads, out)
-                              : Q.closestPointsFrom(X, seedModels->models, threads, out);
+              // Bare seeds that start a chain of models go through the model path as models without one.
+              std::vector<FootModel> bare;
+              const std::vector<FootModel>* modelSeeds = seedModels ? &seedModels->models : nullptr;
+              if (warm && keepModels) {
+                bare.resize(seedPoints.size());
+                for (std::size_t i = 0; i < seedPoints.size(); ++i) bare[i].foot = seedPoints[i];
+                modelSeeds = &bare;
+              }
+              if (modelSeeds) {
+                r = certified ? Q.closestPointsSeeded(X, *modelSeeds, threads, out)
+                              : Q.closestPointsFrom(X, *modelSeeds, threads, out);
               } else if (!warm) {
                 r = Q.closestPoints(X, threads, out);
-              } else if (keepModels) {  // bare seeds that start a chain of models
-                std::vector<FootModel> bare(seedPoints.size());
-                for (std::size_t i = 0; i < seedPoints.size(); ++i) bare[i].foot = seedPoints[i];
-                r = certified ? Q.closestPointsSeeded(X, bare, threads, out) : Q.closestPointsFrom(X, bare, threads, out);
               } else if (certified) {
                 r = Q.closestPointsSeeded(X, seedPoints, threads);
               } else {

@@ -280,6 +280,10 @@ struct Refined {
   SurfaceJet modelJet;
 };
 
+// The foot a seed names (a bare foot, or a model's).
+inline const SurfacePoint& footOf(const SurfacePoint& p) { return p; }
+inline const SurfacePoint& footOf(const FootModel& m) { return m.foot; }
+
 }  // namespace
 
 constexpr int kMaxRegions = 256;
@@ -590,6 +594,7 @@ struct SurfaceQuery::Impl {
   Refined refineFrom(const Eigen::Vector3d& x, const FootModel& seed) const {
     return refine(x, seed.foot, nullptr, seed.hasModel() ? &seed : nullptr);
   }
+  Refined refineFrom(const Eigen::Vector3d& x, const SurfacePoint& seed) const { return refine(x, seed); }
 
   // Local refinement from a checked seed (refineFrom); the answer's model into `model` when non-null.
   ClosestPoint fromSeed(const Eigen::Vector3d& x, const FootModel& seed, FootModel* model) const {
@@ -601,6 +606,10 @@ struct SurfaceQuery::Impl {
   // The certified global search after the seed's region was refined (`warm`), with the cut-off.
   std::optional<ClosestPoint> seeded(const SurfaceQuery& self, const Eigen::Vector3d& x, const Refined& warm,
                                      double maxDistance, FootModel* model) const;
+  // A row of a certified seeded batch (its seed checked): from the seed when it names a foot, the cold
+  // search otherwise; no cut-off.
+  template <typename Seed>  // SurfacePoint or FootModel
+  ClosestPoint seededRow(const SurfaceQuery& self, const Eigen::Vector3d& x, const Seed& seed, FootModel* model) const;
 
   // The FootModel of a refined foot (chart -1 when its last step left no model).
   static void writeModel(const Refined& r, FootModel* m) {
@@ -1008,6 +1017,14 @@ std::optional<ClosestPoint> SurfaceQuery::Impl::seeded(const SurfaceQuery& self,
   return query(x, std::sqrt(warm.distance2), candidateBuffer(), &warm, model);
 }
 
+template <typename Seed>
+ClosestPoint SurfaceQuery::Impl::seededRow(const SurfaceQuery& self, const Eigen::Vector3d& x, const Seed& seed,
+                                           FootModel* model) const {
+  const double inf = std::numeric_limits<double>::infinity();
+  if (!footOf(seed).valid()) return query(x, inf, candidateBuffer(), nullptr, model);
+  return *seeded(self, x, refineFrom(x, seed), inf, model);
+}
+
 ClosestPoint SurfaceQuery::closestPointSeeded(const Eigen::Vector3d& x, const SurfacePoint& seed) const {
   // No cut-off: the cut-off test never runs and there is always an answer.
   return *closestPointSeeded(x, seed, std::numeric_limits<double>::infinity());
@@ -1187,10 +1204,7 @@ std::vector<ClosestPoint> SurfaceQuery::closestPointsSeeded(const Eigen::Ref<con
   const int n = static_cast<int>(X.rows());
   std::vector<ClosestPoint> out(n);
   runParallel(threads, n, [&](int begin, int end) {
-    for (int i = begin; i < end; ++i) {
-      const Eigen::Vector3d x = X.row(i).transpose();
-      out[i] = seeds[i].valid() ? closestPointSeeded(x, seeds[i]) : closestPoint(x);
-    }
+    for (int i = begin; i < end; ++i) out[i] = impl_->seededRow(*this, X.row(i).transpose(), seeds[i], nullptr);
   });
   return out;
 }
@@ -1206,14 +1220,10 @@ std::vector<ClosestPoint> SurfaceQuery::closestPointsSeeded(const Eigen::Ref<con
   std::vector<ClosestPoint> out(n);
   // As in closestPointsFrom, `models` may be the seeds' own vector (each row reads its seed first).
   if (models && models != &seeds) models->resize(n);
-  const double inf = std::numeric_limits<double>::infinity();  // no cut-off: always an answer
   runParallel(threads, n, [&](int begin, int end) {
     for (int i = begin; i < end; ++i) {
-      const Eigen::Vector3d x = X.row(i).transpose();
       const FootModel seed = seeds[i];  // a copy: (*models)[i] may be seeds[i]
-      FootModel* model = models ? &(*models)[i] : nullptr;
-      out[i] = seed.foot.valid() ? *impl_->seeded(*this, x, impl_->refineFrom(x, seed), inf, model)
-                                 : impl_->query(x, inf, candidateBuffer(), nullptr, model);
+      out[i] = impl_->seededRow(*this, X.row(i).transpose(), seed, models ? &(*models)[i] : nullptr);
     }
   });
   return out;
