@@ -235,16 +235,23 @@ std::optional<BoneFoot> Bone::closestPointSeeded(const Eigen::Vector3d& x, doubl
                                                  BoneFoot* exact, FootModel* model) const {
   const Impl& m = *impl_;
   if (exact) exact->distance = std::numeric_limits<double>::infinity();
-  if (!m.surface || !seed.foot.valid()) {
+  if (!m.surface) {
     auto f = closestPoint(x, maxDistance);
     if (exact && f) *exact = *f;
-    if (model && f && m.surface) *model = FootModel{f->site};
     return f;
   }
   if (!x.allFinite()) CARPUS_THROW_INPUT("bone '", m.name, "': closest point of a non-finite point");
   if (std::isfinite(maxDistance)) {
     if (m.lowerBound(x) > maxDistance) return std::nullopt;
     if (m.bounds.exteriorDistance(x) > maxDistance) return std::nullopt;
+  }
+  if (!seed.foot.valid()) {
+    // No seed: closestPoint's cold query, which also gives the answer's model to seed the next one.
+    if (std::isfinite(maxDistance) && !m.query->mayBeWithin(x, maxDistance)) return std::nullopt;
+    const BoneFoot f = fromClosest(m.query->closestPoint(x, model));
+    if (exact) *exact = f;
+    if (f.distance > maxDistance) return std::nullopt;
+    return f;
   }
   // The seeded query runs the certified cut-off test itself, only when the refined seed lies beyond.
   const auto c = m.query->closestPointSeeded(x, seed, maxDistance, model);

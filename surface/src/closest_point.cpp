@@ -1003,11 +1003,12 @@ void requireIndex(const detail::EmbreeScene& scene) {
 }
 }  // namespace
 
-ClosestPoint SurfaceQuery::closestPoint(const Eigen::Vector3d& x) const {
+ClosestPoint SurfaceQuery::closestPoint(const Eigen::Vector3d& x) const { return closestPoint(x, nullptr); }
+
+ClosestPoint SurfaceQuery::closestPoint(const Eigen::Vector3d& x, FootModel* model) const {
   checkFinite(x, 0);
   requireIndex(impl_->scene);
-  std::vector<Candidate>& cands = candidateBuffer();
-  return impl_->query(x, std::numeric_limits<double>::infinity(), cands);
+  return impl_->query(x, std::numeric_limits<double>::infinity(), candidateBuffer(), nullptr, model);
 }
 
 std::optional<ClosestPoint> SurfaceQuery::Impl::seeded(const SurfaceQuery& self, const Eigen::Vector3d& x,

@@ -175,3 +175,50 @@ TEST(JointSpaceWarm, SeededQueriesEqualColdQueriesForAnySeed) {
   EXPECT_GT(compared, 100);
   EXPECT_LT(worst, 1e-9);
 }
+
+TEST(JointSpaceWarm, UnseededQueriesHandTheirModelOn) {
+  // Bone::closestPointSeeded without a seed (foot quad -1): the cold answer, its exact distance also
+  // beyond the cut-off, and the answer's model, which seeds the next sample's query to the same answer.
+  const ca::Scene& s = wristSample();
+  const ca::Bone& a = s.bones[0];
+  const ca::Bone& b = s.bones[1];
+  int within = 0, beyond = 0, chained = 0, equal = 0;
+  for (Eigen::Index i = 0; i + 1 < a.samples().rows(); i += 11) {
+    const Eigen::Vector3d x = s.poses[0][1].inverse().apply(s.poses[0][0].apply(a.samples().row(i).transpose()));
+    const Eigen::Vector3d y = s.poses[0][1].inverse().apply(s.poses[0][0].apply(a.samples().row(i + 1).transpose()));
+    const auto cold = b.closestPoint(x, 5.0);
+    ca::BoneFoot exact;
+    carpus::FootModel model;
+    model.chart = -7;  // a marker no query writes
+    const auto f = b.closestPointSeeded(x, 5.0, carpus::FootModel{}, &exact, &model);
+    ASSERT_EQ(cold.has_value(), f.has_value()) << "sample " << i;
+    if (!std::isfinite(exact.distance)) {  // rejected by a bound: the model untouched
+      EXPECT_EQ(model.chart, -7) << "sample " << i;
+      continue;
+    }
+    EXPECT_NEAR(exact.distance, b.closestPoint(x)->distance, 1e-12) << "sample " << i;
+    EXPECT_EQ(model.foot.quad, exact.site.quad) << "sample " << i;
+    EXPECT_TRUE(model.hasModel()) << "sample " << i;
+    if (!cold) {
+      ++beyond;
+      continue;
+    }
+    ++within;
+    EXPECT_EQ(cold->distance, f->distance) << "sample " << i;
+    ca::BoneFoot next;
+    const auto g = b.closestPointSeeded(y, 5.0, model, &next, &model);
+    const auto gc = b.closestPoint(y, 5.0);
+    ASSERT_EQ(g.has_value(), gc.has_value()) << "sample " << i + 1;
+    if (g) {
+      ++chained;
+      // Never farther than the cold search; closer only where its clustering misses (rare, far points).
+      EXPECT_LE(g->distance, gc->distance + 1e-12) << "sample " << i + 1;
+      equal += std::abs(g->distance - gc->distance) < 1e-9;
+    }
+  }
+  std::cout << within << " within the cut-off, " << beyond << " beyond it with an exact distance, " << chained
+            << " chained, " << equal << " of them equal to the cold answer\n";
+  EXPECT_GT(within, 20);
+  EXPECT_GT(chained, 20);
+  EXPECT_GE(equal, chained - 1);
+}

@@ -525,6 +525,42 @@ TEST(ClosestPoint, CertifiedQueriesSeededFromNeighbourModelsGiveTheGlobalAnswer)
   EXPECT_THROW(Q.closestPointSeeded(Y.row(0).transpose(), bad, 10.0), InvalidInput);
 }
 
+TEST(ClosestPoint, SingleColdQueryGivesTheAnswersModel) {
+  // closestPoint(x, &model): closestPoint's answer, and the same model the batch writes for that row
+  // (one row per batch, so no previous foot bounds the search): it seeds a neighbour's certified
+  // query to the cold answer.
+  const ManifoldSurface S = makeSurface(genus1Mesh());
+  const SurfaceQuery Q(S);
+  std::mt19937 rng(21);
+  std::uniform_real_distribution<double> u(-2.5, 2.5);
+  std::normal_distribution<double> g(0, 1);
+  const auto sites = randomPoints(S.nQuads(), 300, 5);
+  int withModel = 0;
+  for (int i = 0; i < 300; ++i) {
+    const Eigen::Vector3d x = S.position(sites[i]) + u(rng) * S.normal(sites[i]);
+    FootModel m;
+    const ClosestPoint c = Q.closestPoint(x, &m);
+    const ClosestPoint plain = Q.closestPoint(x);
+    EXPECT_EQ(c.distance, plain.distance) << "point " << i;
+    EXPECT_EQ(m.foot.quad, c.foot.quad) << "point " << i;
+    EXPECT_EQ(m.foot.s, c.foot.s) << "point " << i;
+    EXPECT_EQ(m.foot.t, c.foot.t) << "point " << i;
+    std::vector<FootModel> bm;
+    Q.closestPoints(x.transpose(), 1, &bm);
+    EXPECT_EQ(bm[0].chart, m.chart) << "point " << i;
+    if (!m.hasModel()) continue;
+    ++withModel;
+    EXPECT_EQ((bm[0].position - m.position).norm(), 0.0) << "point " << i;
+    EXPECT_NEAR((m.position - c.position).norm(), 0.0, 1e-12) << "point " << i;
+    EXPECT_NEAR(std::abs(c.normal.dot(m.du.cross(m.dv).normalized())), 1.0, 1e-9) << "point " << i;
+    const Eigen::Vector3d y = x + 0.4 * Eigen::Vector3d(g(rng), g(rng), g(rng)).normalized();
+    const auto seeded = Q.closestPointSeeded(y, m, 10.0);
+    ASSERT_TRUE(seeded.has_value()) << "point " << i;
+    EXPECT_LE(seeded->distance, Q.closestPoint(y).distance + 1e-12) << "point " << i;
+  }
+  EXPECT_GT(withModel, 285);
+}
+
 TEST(ClosestPoint, InconsistentFootModelsAreRejectedNamingTheRow) {
   const ManifoldSurface S = makeSurface(genus1Mesh());
   const SurfaceQuery Q(S);

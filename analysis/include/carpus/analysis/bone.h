@@ -74,8 +74,9 @@ class Bone {
                                              BoneFoot* exact = nullptr) const;
   /// As above, seeded with a model of this bone's surface at a neighbour's foot (FootModel): the
   /// seed's region is refined without an evaluation at the seed, to the same answer. `model`, when
-  /// given, receives the answer's model whenever `exact` receives a distance (a bare foot, chart -1,
-  /// when the answer came without a seed); it is left as it was otherwise. Mesh bones ignore the seed.
+  /// given, receives the answer's model whenever `exact` receives a distance (also when the seed's foot
+  /// is not valid(): then the cold query's); it is left as it was otherwise. Mesh bones ignore the seed
+  /// and leave `model` as it was.
   std::optional<BoneFoot> closestPointSeeded(const Eigen::Vector3d& x, double maxDistance, const FootModel& seed,
                                              BoneFoot* exact, FootModel* model) const;
   /// A traversal of the sample graph (edges of triangles()) in which every sample but the first of

@@ -88,6 +88,9 @@ class SurfaceQuery {
 
   /// Globally closest point of the smooth surface to x. Throws InvalidInput for non-finite x.
   ClosestPoint closestPoint(const Eigen::Vector3d& x) const;
+  /// The same answer, and in `model` (when non-null) the surface's model at the foot, to seed a later
+  /// query (e.g. a neighbouring sample's closestPointSeeded) without an evaluation at its seed.
+  ClosestPoint closestPoint(const Eigen::Vector3d& x, FootModel* model) const;
   /// Globally closest point, warm-started: the region around `seed` (e.g. a neighbouring query's foot)
   /// is refined first and its distance bounds the BVH culling radius, so the candidate search is
   /// tight; the candidate triangle holding the refined seed foot counts as refined, and every other
