@@ -616,9 +616,14 @@ bool chordStep(const std::vector<SparseWeights>& rows, const Eigen::MatrixX3d& n
 // A spatially even subsample of about `target` points (all of them when there are fewer): one point
 // per cell of a cubic grid, the one nearest the cell centre, with the cell size adjusted to the count.
 // CT contours are dense along the slices and sparse across them; the subsample evens that out.
-Eigen::MatrixX3d evenSubsample(const Eigen::MatrixX3d& D, Eigen::Index target) {
+// Returns the picked rows of D, ascending (all rows when there are no more than `target`).
+std::vector<int> evenSubsampleRows(const Eigen::MatrixX3d& D, Eigen::Index target) {
   const Eigen::Index n = D.rows();
-  if (target <= 0 || n <= target) return D;
+  if (target <= 0 || n <= target) {
+    std::vector<int> all(static_cast<std::size_t>(n));
+    for (Eigen::Index i = 0; i < n; ++i) all[static_cast<std::size_t>(i)] = static_cast<int>(i);
+    return all;
+  }
   const Eigen::RowVector3d lo = D.colwise().minCoeff();
   const Eigen::RowVector3d ext = D.colwise().maxCoeff() - lo;
   // Points on a surface: occupied cells ~ area / h^2; start from the bounding-box faces' area.
@@ -652,9 +657,34 @@ Eigen::MatrixX3d evenSubsample(const Eigen::MatrixX3d& D, Eigen::Index target) {
     h *= std::sqrt(ratio);
   }
   std::sort(picked.begin(), picked.end());
+  return picked;
+}
+
+// The rows of D that evenSubsampleRows picks.
+Eigen::MatrixX3d evenSubsample(const Eigen::MatrixX3d& D, Eigen::Index target) {
+  if (target <= 0 || D.rows() <= target) return D;
+  const std::vector<int> picked = evenSubsampleRows(D, target);
   Eigen::MatrixX3d out(static_cast<Eigen::Index>(picked.size()), 3);
   for (std::size_t k = 0; k < picked.size(); ++k) out.row(static_cast<Eigen::Index>(k)) = D.row(picked[k]);
   return out;
+}
+
+// The rows `rows` of a projection (of D onto S): the projection of those points of D onto S.
+Projection restrictRows(const Projection& P, const std::vector<int>& rows) {
+  Projection R;
+  const Eigen::Index m = static_cast<Eigen::Index>(rows.size());
+  R.feet.resize(rows.size());
+  R.distance.resize(m);
+  R.signedDistance.resize(m);
+  R.normals.resize(m, 3);
+  for (Eigen::Index k = 0; k < m; ++k) {
+    const int r = rows[static_cast<std::size_t>(k)];
+    R.feet[static_cast<std::size_t>(k)] = P.feet[static_cast<std::size_t>(r)];
+    R.distance[k] = P.distance[r];
+    R.signedDistance[k] = P.signedDistance[r];
+    R.normals.row(k) = P.normals.row(r);
+  }
+  return R;
 }
 
 // Similarity (scale s, rotation R, translation t) minimising sum |s R q + t - d|^2 (Umeyama).
@@ -1171,11 +1201,23 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
     // (No copy when the subsample would be all points: the level then starts from the global
     // projection of D that the previous level ended with.)
     Eigen::MatrixX3d subsample;
+    std::vector<int> subsampleRows;
     const Eigen::Index subsampleSize = static_cast<Eigen::Index>(o.samplesPerVertex) * nVertices;
-    if (level <= 2 && o.samplesPerVertex > 0 && D.rows() > subsampleSize) subsample = evenSubsample(D, subsampleSize);
+    if (level <= 2 && o.samplesPerVertex > 0 && D.rows() > subsampleSize) {
+      subsampleRows = evenSubsampleRows(D, subsampleSize);
+      subsample.resize(static_cast<Eigen::Index>(subsampleRows.size()), 3);
+      for (std::size_t k = 0; k < subsampleRows.size(); ++k)
+        subsample.row(static_cast<Eigen::Index>(k)) = D.row(subsampleRows[k]);
+    }
     const Eigen::MatrixX3d& Dl = subsample.rows() > 0 ? subsample : D;
     const Eigen::Index n = Dl.rows();
-    if (!(globalOnD && &Dl == &D)) P = project(S, Dl, nullptr, o.threads);
+    // A subsample's rows of that global projection are its own global projection onto the same S: no
+    // index build and no cold queries (one each for levels 1 and 2 of a subsampled fit).
+    if (globalOnD && &Dl != &D) {
+      P = restrictRows(P, subsampleRows);
+    } else if (!globalOnD) {
+      P = project(S, Dl, nullptr, o.threads);
+    }
     globalOnD = false;
     const CellNeighbourhoods cells =
         o.scheme == Scheme::Robust && level >= 2 && o.coherenceCell > 0 ? cellNeighbourhoods(Dl, o.coherenceCell)
