@@ -50,6 +50,7 @@ Projection project(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const st
   SurfaceQueryOptions qo;
   qo.resolution = 3;
   qo.buildIndex = seeds == nullptr || certified;
+  qo.rayIndex = false;  // closest points only
   const SurfaceQuery Q(S, qo);
   const std::vector<ClosestPoint> cp = !seeds    ? Q.closestPoints(D, threads)
                                        : certified ? Q.closestPointsSeeded(D, *seeds, threads)
@@ -772,6 +773,7 @@ void principalAxes(const Eigen::MatrixX3d& X, const Eigen::VectorXd& weights, Ei
 Similarity align(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const FitOptions& o) {
   SurfaceQueryOptions qo;
   qo.resolution = 3;
+  qo.rayIndex = false;  // closest points only
   const SurfaceQuery Q(S, qo);
   const Tessellation& T = Q.tessellation();
   // Area-weighted vertices of the tessellation.

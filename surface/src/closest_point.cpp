@@ -314,7 +314,8 @@ struct SurfaceQuery::Impl {
   double padSTmax = 0;
   double floatPad = 0;
   std::vector<char> boundaryEdgeOfQuad;  // 4 per quad: edge k (corner k -> k+1) is on the boundary
-  detail::EmbreeScene scene;     // the tessellation's triangles (ray casts, nearest triangle)
+  bool indexed = false;          // the tessellation and the cluster BVH were built (buildIndex)
+  detail::EmbreeScene scene;     // the tessellation's triangles (ray casts, nearest triangle; rayIndex)
   // Point-query BVH over clusters of 2 x 2 tessellation cells of one quad (up to 8 triangles): Embree
   // calls back once per cluster, whose triangles are then tested in one loop (the same triangles
   // are tested, with a quarter of the callbacks).
@@ -890,7 +891,7 @@ SurfaceQuery::SurfaceQuery(const ManifoldSurface& surface, const SurfaceQueryOpt
 
   std::vector<float> fv(I.vertices.begin(), I.vertices.end());
   std::vector<unsigned> ti(I.triangles.begin(), I.triangles.end());
-  I.scene = detail::EmbreeScene::triangles(fv, ti);
+  if (options.rayIndex) I.scene = detail::EmbreeScene::triangles(fv, ti);
   {
     // Clusters: cells [2a, 2a + 2) x [2b, 2b + 2) of each quad's N x N grid (triangle 2 (q N^2 + i N + j) + k,
     // the layout above), boxed by their float vertices (the triangle scene's own rounding).
@@ -965,6 +966,7 @@ SurfaceQuery::SurfaceQuery(const ManifoldSurface& surface, const SurfaceQueryOpt
       S.pad = pad;
     }
   }
+  I.indexed = true;
 }
 
 SurfaceQuery::~SurfaceQuery() = default;
@@ -998,8 +1000,12 @@ std::vector<Candidate>& candidateBuffer() {
   return buffer;
 }
 
-void requireIndex(const detail::EmbreeScene& scene) {
-  if (!scene.scene()) CARPUS_THROW_INPUT("surface query built without an index (buildIndex = false): only warm-started queries are available");
+void requireIndex(bool indexed) {
+  if (!indexed) CARPUS_THROW_INPUT("surface query built without an index (buildIndex = false): only warm-started queries are available");
+}
+void requireRayIndex(const detail::EmbreeScene& scene) {
+  if (!scene.scene())
+    CARPUS_THROW_INPUT("surface query built without its triangle BVH (buildIndex or rayIndex false): no ray casts or tessellation distances");
 }
 }  // namespace
 
@@ -1007,7 +1013,7 @@ ClosestPoint SurfaceQuery::closestPoint(const Eigen::Vector3d& x) const { return
 
 ClosestPoint SurfaceQuery::closestPoint(const Eigen::Vector3d& x, FootModel* model) const {
   checkFinite(x, 0);
-  requireIndex(impl_->scene);
+  requireIndex(impl_->indexed);
   return impl_->query(x, std::numeric_limits<double>::infinity(), candidateBuffer(), nullptr, model);
 }
 
@@ -1034,7 +1040,7 @@ ClosestPoint SurfaceQuery::closestPointSeeded(const Eigen::Vector3d& x, const Su
 std::optional<ClosestPoint> SurfaceQuery::closestPointSeeded(const Eigen::Vector3d& x, const SurfacePoint& seed,
                                                              double maxDistance) const {
   checkFinite(x, 0);
-  requireIndex(impl_->scene);
+  requireIndex(impl_->indexed);
   if (!seed.valid() || seed.quad >= impl_->surface.nQuads())
     CARPUS_THROW_INPUT("closest point: invalid seed (quad ", seed.quad, ", s ", seed.s, ", t ", seed.t, ")");
   return impl_->seeded(*this, x, impl_->refine(x, seed), maxDistance, nullptr);
@@ -1072,7 +1078,7 @@ void checkSeedModel(const ManifoldSurface& S, const FootModel& seed, long row) {
 std::optional<ClosestPoint> SurfaceQuery::closestPointSeeded(const Eigen::Vector3d& x, const FootModel& seed,
                                                              double maxDistance, FootModel* model) const {
   checkFinite(x, 0);
-  requireIndex(impl_->scene);
+  requireIndex(impl_->indexed);
   checkSeedModel(impl_->surface, seed, -1);
   return impl_->seeded(*this, x, impl_->refineFrom(x, seed), maxDistance, model);
 }
@@ -1141,7 +1147,7 @@ std::vector<ClosestPoint> SurfaceQuery::closestPoints(const Eigen::Ref<const Eig
 std::vector<ClosestPoint> SurfaceQuery::closestPoints(const Eigen::Ref<const Eigen::MatrixX3d>& X, int threads,
                                                       std::vector<FootModel>* models) const {
   for (Eigen::Index i = 0; i < X.rows(); ++i) checkFinite(X.row(i).transpose(), i);
-  requireIndex(impl_->scene);
+  requireIndex(impl_->indexed);
   const int n = static_cast<int>(X.rows());
   std::vector<ClosestPoint> out(n);
   if (models) models->assign(n, FootModel{});
@@ -1201,7 +1207,7 @@ std::vector<ClosestPoint> SurfaceQuery::closestPointsSeeded(const Eigen::Ref<con
     if (seeds[i].valid() && seeds[i].quad >= impl_->surface.nQuads())
       CARPUS_THROW_INPUT("closest point: seed ", i, " names quad ", seeds[i].quad, " of a surface with ",
                          impl_->surface.nQuads());
-  requireIndex(impl_->scene);
+  requireIndex(impl_->indexed);
   const int n = static_cast<int>(X.rows());
   std::vector<ClosestPoint> out(n);
   runParallel(threads, n, [&](int begin, int end) {
@@ -1214,7 +1220,7 @@ std::vector<ClosestPoint> SurfaceQuery::closestPointsSeeded(const Eigen::Ref<con
                                                             const std::vector<FootModel>& seeds, int threads,
                                                             std::vector<FootModel>* models) const {
   checkSeededBatch(X, seeds);
-  requireIndex(impl_->scene);
+  requireIndex(impl_->indexed);
   for (std::size_t i = 0; i < seeds.size(); ++i)
     if (seeds[i].foot.valid()) checkSeedModel(impl_->surface, seeds[i], static_cast<long>(i));
   const int n = static_cast<int>(X.rows());
@@ -1232,7 +1238,7 @@ std::vector<ClosestPoint> SurfaceQuery::closestPointsSeeded(const Eigen::Ref<con
 
 bool SurfaceQuery::mayBeWithin(const Eigen::Vector3d& x, double distance) const {
   checkFinite(x, 0);
-  requireIndex(impl_->scene);
+  requireIndex(impl_->indexed);
   if (!(distance < std::numeric_limits<double>::infinity())) return true;
   if (distance < 0) return false;
   const Impl& I = *impl_;
@@ -1252,7 +1258,8 @@ bool SurfaceQuery::mayBeWithin(const Eigen::Vector3d& x, double distance) const 
 
 double SurfaceQuery::tessellationDistance(const Eigen::Vector3d& x, int* triangle) const {
   checkFinite(x, 0);
-  requireIndex(impl_->scene);
+  requireIndex(impl_->indexed);
+  requireRayIndex(impl_->scene);
   PointQueryState st;
   st.x = x - impl_->centre;
   st.triVerts = impl_->triVerts.data();
@@ -1265,7 +1272,8 @@ RayHit SurfaceQuery::intersect(const Eigen::Vector3d& origin, const Eigen::Vecto
                                double tMax) const {
   checkFinite(origin, 0);
   checkFinite(direction, 1);
-  requireIndex(impl_->scene);
+  requireIndex(impl_->indexed);
+  requireRayIndex(impl_->scene);
   const double dn = direction.norm();
   if (!(dn > 0)) CARPUS_THROW_INPUT("ray cast: direction must be non-zero");
   const Eigen::Vector3d d = direction / dn;

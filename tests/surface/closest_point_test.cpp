@@ -561,6 +561,46 @@ TEST(ClosestPoint, SingleColdQueryGivesTheAnswersModel) {
   EXPECT_GT(withModel, 285);
 }
 
+TEST(ClosestPoint, QueriesWithoutTheTriangleBvhOrWithoutAnIndex) {
+  // rayIndex = false: the same closest points, bit for bit (they never use the triangle BVH); ray casts
+  // and tessellation distances are refused. buildIndex = false: only warm-started queries.
+  const ManifoldSurface S = makeSurface(genus1Mesh());
+  const SurfaceQuery full(S);
+  SurfaceQueryOptions o;
+  o.rayIndex = false;
+  const SurfaceQuery noRays(S, o);
+  o.buildIndex = false;
+  const SurfaceQuery none(S, o);
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> u(-2.5, 2.5);
+  const auto sites = randomPoints(S.nQuads(), 200, 9);
+  Eigen::MatrixX3d X(200, 3);
+  for (int i = 0; i < 200; ++i) X.row(i) = (S.position(sites[i]) + u(rng) * S.normal(sites[i])).transpose();
+  const auto a = full.closestPoints(X, 2), b = noRays.closestPoints(X, 2);
+  for (int i = 0; i < 200; ++i) {
+    EXPECT_EQ(a[i].distance, b[i].distance) << "row " << i;
+    EXPECT_EQ(a[i].foot.quad, b[i].foot.quad) << "row " << i;
+    const Eigen::Vector3d x = X.row(i).transpose();
+    EXPECT_EQ(noRays.closestPoint(x).distance, a[i].distance) << "row " << i;
+    EXPECT_EQ(noRays.mayBeWithin(x, a[i].distance + 1e-6), true) << "row " << i;
+    EXPECT_NEAR(none.closestPointFrom(x, a[i].foot).distance, a[i].distance, 1e-12) << "row " << i;
+  }
+  const Eigen::Vector3d x = X.row(0).transpose();
+  auto expectRefused = [](auto&& call, const std::string& what) {
+    try {
+      call();
+      ADD_FAILURE() << "accepted: " << what;
+    } catch (const InvalidInput& e) {
+      EXPECT_THAT(e.what(), HasSubstr(what));
+    }
+  };
+  expectRefused([&] { noRays.intersect(x, Eigen::Vector3d(0, 0, 1)); }, "triangle BVH");
+  expectRefused([&] { noRays.tessellationDistance(x); }, "triangle BVH");
+  expectRefused([&] { none.closestPoint(x); }, "without an index");
+  expectRefused([&] { none.closestPoints(X, 1); }, "without an index");
+  EXPECT_TRUE(full.intersect(x, -a[0].normal).hit || a[0].signedDistance < 0);
+}
+
 TEST(ClosestPoint, InconsistentFootModelsAreRejectedNamingTheRow) {
   const ManifoldSurface S = makeSurface(genus1Mesh());
   const SurfaceQuery Q(S);

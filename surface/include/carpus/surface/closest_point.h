@@ -23,6 +23,9 @@ struct SurfaceQueryOptions {
   double tolerance = 1e-12;      ///< convergence: |step| < tolerance * surface size, or tangent residual
   double errorSafety = 1.5;      ///< factor on the sampled tessellation error for the padded radius
   bool buildIndex = true;        ///< false: no tessellation or BVH; only warm-started queries (closestPointFrom)
+  /// false: no triangle BVH, which only intersect() and tessellationDistance() use (they then throw);
+  /// the closest-point queries do not need it (a fit's projections: ~14% of an index build).
+  bool rayIndex = true;
   /// Global queries refine every candidate region that could hold a closer point. The default (false)
   /// takes a candidate near an already refined region to lie in that region's basin (up to four are
   /// refined anyway). Where the distance is nearly flat over a wide area (points near the focal surface
