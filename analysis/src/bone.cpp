@@ -209,21 +209,11 @@ const std::vector<int>& Bone::sampleParent() const { return impl_->parent; }
 std::optional<BoneFoot> Bone::closestPoint(const Eigen::Vector3d& x, double maxDistance) const {
   if (!x.allFinite()) CARPUS_THROW_INPUT("bone '", impl_->name, "': closest point of a non-finite point");
   const Impl& m = *impl_;
+  if (m.surface) return closestPointSeeded(x, maxDistance, FootModel{}, nullptr, nullptr);  // no seed: cold
   if (std::isfinite(maxDistance) && m.lowerBound(x) > maxDistance) return std::nullopt;
-  if (!m.surface) {
-    const auto p = m.mesh->closestPoint(x, maxDistance);
-    if (!p) return std::nullopt;
-    return fromMeshPoint(*p);
-  }
-  if (std::isfinite(maxDistance)) {
-    // Cheap rejections first: the padded box, then the certified cut-off test on the query's index
-    // (as in closestPointSeeded; a test on the coarse culling mesh before it cost ~15% more map time).
-    if (m.bounds.exteriorDistance(x) > maxDistance) return std::nullopt;
-    if (!m.query->mayBeWithin(x, maxDistance)) return std::nullopt;
-  }
-  const ClosestPoint c = m.query->closestPoint(x);
-  if (c.distance > maxDistance) return std::nullopt;
-  return fromClosest(c);
+  const auto p = m.mesh->closestPoint(x, maxDistance);
+  if (!p) return std::nullopt;
+  return fromMeshPoint(*p);
 }
 
 std::optional<BoneFoot> Bone::closestPointSeeded(const Eigen::Vector3d& x, double maxDistance, const BoneFoot& seed,
@@ -241,21 +231,23 @@ std::optional<BoneFoot> Bone::closestPointSeeded(const Eigen::Vector3d& x, doubl
     return f;
   }
   if (!x.allFinite()) CARPUS_THROW_INPUT("bone '", m.name, "': closest point of a non-finite point");
+  // Cheap rejections first: the distance grid's bound and the padded box (a test on the coarse
+  // culling mesh before the certified cut-off test cost ~15% more map time).
   if (std::isfinite(maxDistance)) {
     if (m.lowerBound(x) > maxDistance) return std::nullopt;
     if (m.bounds.exteriorDistance(x) > maxDistance) return std::nullopt;
   }
+  std::optional<ClosestPoint> c;
   if (!seed.foot.valid()) {
-    // No seed: closestPoint's cold query, which also gives the answer's model to seed the next one.
+    // No seed: the certified cut-off test on the query's index, then the cold query, which also gives
+    // the answer's model to seed the next one.
     if (std::isfinite(maxDistance) && !m.query->mayBeWithin(x, maxDistance)) return std::nullopt;
-    const BoneFoot f = fromClosest(m.query->closestPoint(x, model));
-    if (exact) *exact = f;
-    if (f.distance > maxDistance) return std::nullopt;
-    return f;
+    c = m.query->closestPoint(x, model);
+  } else {
+    // The seeded query runs the certified cut-off test itself, only when the refined seed lies beyond.
+    c = m.query->closestPointSeeded(x, seed, maxDistance, model);
+    if (!c) return std::nullopt;
   }
-  // The seeded query runs the certified cut-off test itself, only when the refined seed lies beyond.
-  const auto c = m.query->closestPointSeeded(x, seed, maxDistance, model);
-  if (!c) return std::nullopt;
   const BoneFoot f = fromClosest(*c);
   if (exact) *exact = f;
   if (f.distance > maxDistance) return std::nullopt;

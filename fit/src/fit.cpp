@@ -661,13 +661,16 @@ std::vector<int> evenSubsampleRows(const Eigen::MatrixX3d& D, Eigen::Index targe
   return picked;
 }
 
+// The rows `rows` of D, in that order.
+Eigen::MatrixX3d rowsOf(const Eigen::MatrixX3d& D, const std::vector<int>& rows) {
+  Eigen::MatrixX3d out(static_cast<Eigen::Index>(rows.size()), 3);
+  for (std::size_t k = 0; k < rows.size(); ++k) out.row(static_cast<Eigen::Index>(k)) = D.row(rows[k]);
+  return out;
+}
+
 // The rows of D that evenSubsampleRows picks.
 Eigen::MatrixX3d evenSubsample(const Eigen::MatrixX3d& D, Eigen::Index target) {
-  if (target <= 0 || D.rows() <= target) return D;
-  const std::vector<int> picked = evenSubsampleRows(D, target);
-  Eigen::MatrixX3d out(static_cast<Eigen::Index>(picked.size()), 3);
-  for (std::size_t k = 0; k < picked.size(); ++k) out.row(static_cast<Eigen::Index>(k)) = D.row(picked[k]);
-  return out;
+  return rowsOf(D, evenSubsampleRows(D, target));
 }
 
 // The rows `rows` of a projection (of D onto S): the projection of those points of D onto S.
@@ -1207,9 +1210,7 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
     const Eigen::Index subsampleSize = static_cast<Eigen::Index>(o.samplesPerVertex) * nVertices;
     if (level <= 2 && o.samplesPerVertex > 0 && D.rows() > subsampleSize) {
       subsampleRows = evenSubsampleRows(D, subsampleSize);
-      subsample.resize(static_cast<Eigen::Index>(subsampleRows.size()), 3);
-      for (std::size_t k = 0; k < subsampleRows.size(); ++k)
-        subsample.row(static_cast<Eigen::Index>(k)) = D.row(subsampleRows[k]);
+      subsample = rowsOf(D, subsampleRows);
     }
     const Eigen::MatrixX3d& Dl = subsample.rows() > 0 ? subsample : D;
     const Eigen::Index n = Dl.rows();

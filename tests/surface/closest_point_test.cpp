@@ -25,6 +25,15 @@ ManifoldSurface makeSurface(const PolygonMesh& m, int levels = 1) {
   return ManifoldSurface::fromGenerator(poly(m), o);
 }
 
+// One point per site, offset along the surface normal by u(rng) (drawn in the sites' order).
+Eigen::MatrixX3d offsetAlongNormals(const ManifoldSurface& S, const std::vector<SurfacePoint>& sites,
+                                    std::uniform_real_distribution<double>& u, std::mt19937& rng) {
+  Eigen::MatrixX3d X(static_cast<Eigen::Index>(sites.size()), 3);
+  for (std::size_t i = 0; i < sites.size(); ++i)
+    X.row(static_cast<Eigen::Index>(i)) = (S.position(sites[i]) + u(rng) * S.normal(sites[i])).transpose();
+  return X;
+}
+
 }  // namespace
 
 TEST(ClosestPoint, PointsOnTheSurfaceGiveZero) {
@@ -96,8 +105,7 @@ TEST(ClosestPoint, MatchesBruteForceInABandAndStaysWithinTheTessellationBound) {
     std::mt19937 rng(11);
     std::uniform_real_distribution<double> u(-3, 3);
     const auto sites = randomPoints(S.nQuads(), 10000, 12);
-    Eigen::MatrixX3d X(10000, 3);
-    for (int i = 0; i < 10000; ++i) X.row(i) = (S.position(sites[i]) + u(rng) * S.normal(sites[i])).transpose();
+    const Eigen::MatrixX3d X = offsetAlongNormals(S, sites, u, rng);
     const std::vector<ClosestPoint> res = Q.closestPoints(X);
     double worst = 0, worstTess = 0;
     for (int i = 0; i < 10000; ++i) {
@@ -215,8 +223,7 @@ TEST(ClosestPoint, ThreadCountIndependenceAndWarmStart) {
   std::mt19937 rng(5);
   std::uniform_real_distribution<double> u(-2, 2);
   const auto sites = randomPoints(S.nQuads(), 5000, 8);
-  Eigen::MatrixX3d X(5000, 3);
-  for (int i = 0; i < 5000; ++i) X.row(i) = (S.position(sites[i]) + u(rng) * S.normal(sites[i])).transpose();
+  const Eigen::MatrixX3d X = offsetAlongNormals(S, sites, u, rng);
   const auto a = Q.closestPoints(X, 1), b = Q.closestPoints(X, 2);
   for (int i = 0; i < 5000; ++i) {
     ASSERT_EQ(a[i].distance, b[i].distance);
@@ -245,8 +252,7 @@ TEST(ClosestPoint, FootIsStationaryPositionIsOnTheSurfaceAndBatchEqualsSingle) {
     std::uniform_real_distribution<double> u(-2, 2);
     const int n = 2000;
     const auto sites = randomPoints(S.nQuads(), n, 4);
-    Eigen::MatrixX3d X(n, 3);
-    for (int i = 0; i < n; ++i) X.row(i) = (S.position(sites[i]) + u(rng) * S.normal(sites[i])).transpose();
+    const Eigen::MatrixX3d X = offsetAlongNormals(S, sites, u, rng);
     const auto batch = Q.closestPoints(X, 1);
     for (int i = 0; i < n; ++i) {
       const Eigen::Vector3d x = X.row(i).transpose();
@@ -362,8 +368,7 @@ TEST(ClosestPoint, FootModelsAreTheSurfaceJetAndSeedWarmQueriesToTheSameAnswers)
   std::normal_distribution<double> g(0, 1);
   const int n = 4000;
   const auto sites = randomPoints(S.nQuads(), n, 9);
-  Eigen::MatrixX3d X(n, 3);
-  for (int i = 0; i < n; ++i) X.row(i) = (S.position(sites[i]) + u(rng) * S.normal(sites[i])).transpose();
+  const Eigen::MatrixX3d X = offsetAlongNormals(S, sites, u, rng);
   std::vector<FootModel> models;
   const auto cold = Q.closestPoints(X, 2, &models);
   ASSERT_EQ(models.size(), static_cast<std::size_t>(n));
@@ -434,8 +439,7 @@ TEST(ClosestPoint, FootModelsOfOtherPointsOnlyCostIterations) {
   std::uniform_real_distribution<double> u(-1.5, 1.5);
   const int n = 1000;
   const auto sites = randomPoints(S.nQuads(), n, 5);
-  Eigen::MatrixX3d X(n, 3);
-  for (int i = 0; i < n; ++i) X.row(i) = (S.position(sites[i]) + u(rng) * S.normal(sites[i])).transpose();
+  const Eigen::MatrixX3d X = offsetAlongNormals(S, sites, u, rng);
   std::vector<FootModel> models;
   const auto cold = Q.closestPoints(X, 1, &models);
   int compared = 0;
@@ -574,8 +578,7 @@ TEST(ClosestPoint, QueriesWithoutTheTriangleBvhOrWithoutAnIndex) {
   std::mt19937 rng(5);
   std::uniform_real_distribution<double> u(-2.5, 2.5);
   const auto sites = randomPoints(S.nQuads(), 200, 9);
-  Eigen::MatrixX3d X(200, 3);
-  for (int i = 0; i < 200; ++i) X.row(i) = (S.position(sites[i]) + u(rng) * S.normal(sites[i])).transpose();
+  const Eigen::MatrixX3d X = offsetAlongNormals(S, sites, u, rng);
   const auto a = full.closestPoints(X, 2), b = noRays.closestPoints(X, 2);
   for (int i = 0; i < 200; ++i) {
     EXPECT_EQ(a[i].distance, b[i].distance) << "row " << i;
