@@ -6,6 +6,9 @@
 #include <Eigen/CholmodSupport>
 // Present when the BLAS behind CHOLMOD is OpenBLAS (weak: null with any other BLAS).
 extern "C" void openblas_set_num_threads(int) __attribute__((weak));
+// Present when CHOLMOD was built with OpenMP (libgomp; weak: null without it).
+extern "C" int omp_get_max_active_levels() __attribute__((weak));
+extern "C" void omp_set_max_active_levels(int) __attribute__((weak));
 #endif
 #include <Eigen/SparseCore>
 #include <algorithm>
@@ -207,7 +210,33 @@ Sparse umbrella(const PolyhedronTopology& T) {
 
 #ifdef CARPUS_HAVE_CHOLMOD
 using LevelSolver = Eigen::CholmodSupernodalLLT<Sparse>;
+
+// CHOLMOD's supernodal factorisation runs its assembly loops in OpenMP regions of a compiled-in 4
+// threads (CHOLMOD_OMP_NUM_THREADS, which OMP_NUM_THREADS does not override). carpus parallelises
+// above the solver, so those threads only contend with its own: on one core every region is a pair of
+// context switches (a dense fit: ~20k, its wall time ~8% above its CPU time), and on two cores the
+// factorisation is no faster with them. While it lives, this guard makes the calling thread's parallel
+// regions inactive (max-active-levels 0; OpenMP 5.1 keeps that ICV per thread, as GCC's libgomp does).
+// The factor is the same either way: the regions split independent columns.
+class SerialOpenMP {
+ public:
+  SerialOpenMP() {
+    if (omp_get_max_active_levels && omp_set_max_active_levels) {
+      saved_ = omp_get_max_active_levels();
+      omp_set_max_active_levels(0);
+    }
+  }
+  ~SerialOpenMP() {
+    if (saved_ >= 0) omp_set_max_active_levels(saved_);
+  }
+  SerialOpenMP(const SerialOpenMP&) = delete;
+  SerialOpenMP& operator=(const SerialOpenMP&) = delete;
+
+ private:
+  int saved_ = -1;
+};
 #else
+struct SerialOpenMP {};
 using LevelSolver = Eigen::SimplicialLDLT<Sparse>;
 #endif
 
@@ -525,6 +554,7 @@ bool solveLevel(const std::vector<SparseWeights>& rows, const std::vector<Surfac
 #endif
   if (!cache.solver) cache.solver = std::make_unique<LevelSolver>();
   LevelSolver& solver = *cache.solver;
+  [[maybe_unused]] const SerialOpenMP serial;
   if (!cache.analysed) {
     solver.analyzePattern(N);
     cache.analysed = solver.info() == Eigen::Success;
