@@ -13,6 +13,10 @@
 #include "carpus/surface/tessellation.h"
 #include "surface/brute_force.h"
 
+// libgomp's, when CHOLMOD brought it in (weak: null without OpenMP).
+extern "C" int omp_get_max_active_levels() __attribute__((weak));
+extern "C" void omp_set_max_active_levels(int) __attribute__((weak));
+
 using namespace carpus;
 using namespace carpus::fit;
 using ::testing::HasSubstr;
@@ -94,6 +98,28 @@ TEST(Fit, ReportFieldsAreConsistent) {
     EXPECT_GT(l.ci95Mm, 0);
   }
   EXPECT_NEAR(r.final.meanMm, r.distances.mean(), 1e-12);
+}
+
+// The fit makes CHOLMOD's OpenMP regions inactive while it factorises (fit.cpp, SerialOpenMP); the
+// caller's setting must be back when it returns, and a caller's own setting must not change the fit.
+TEST(Fit, LeavesTheCallersOpenMPSettingAsItWas) {
+  if (!omp_get_max_active_levels || !omp_set_max_active_levels) GTEST_SKIP() << "no OpenMP runtime in this build";
+  const PhantomCase c = makeCase("lunate");
+  FitOptions o;
+  o.levels = 3;
+  o.threads = 1;
+  const int before = omp_get_max_active_levels();
+  omp_set_max_active_levels(3);
+  const FitResult a = fitSurface(c.ct.points, c.generator, o);
+  EXPECT_EQ(omp_get_max_active_levels(), 3);
+  omp_set_max_active_levels(0);
+  const FitResult b = fitSurface(c.ct.points, c.generator, o);
+  EXPECT_EQ(omp_get_max_active_levels(), 0);
+  omp_set_max_active_levels(before);
+  ASSERT_EQ(a.status, Status::Success) << a.message;
+  ASSERT_EQ(a.distances.size(), b.distances.size());
+  EXPECT_EQ((a.distances - b.distances).cwiseAbs().maxCoeff(), 0.0);
+  EXPECT_LT(a.final.meanMm, 0.03);
 }
 
 TEST(Fit, BadInput) {
