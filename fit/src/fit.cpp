@@ -136,17 +136,31 @@ struct CellGrid {
     return it != keys.end() && *it == key(c) ? static_cast<int>(it - keys.begin()) : -1;
   }
   /// Calls f(point) for the points of the 3x3x3 block around cell c until f returns true; returns
-  /// whether it did.
+  /// whether it did. The cells in (dx, dy, dz) order, dz fastest. The three cells of one (dx, dy)
+  /// have consecutive keys (z is the key's low bits), so one search finds the first occupied one and
+  /// the others follow it in `keys`: 9 binary searches per block instead of 27.
   template <class F>
   bool anyInBlock(const Eigen::Vector3i& c, F&& f) const {
+    if (c.minCoeff() < 1 || c.maxCoeff() >= (1 << 21) - 1) {  // not from this grid's points: one by one
+      for (int dx = -1; dx <= 1; ++dx)
+        for (int dy = -1; dy <= 1; ++dy)
+          for (int dz = -1; dz <= 1; ++dz) {
+            const int k = find(c + Eigen::Vector3i(dx, dy, dz));
+            if (k < 0) continue;
+            for (std::size_t a = start[k]; a < start[k + 1]; ++a)
+              if (f(byCell[a].second)) return true;
+          }
+      return false;
+    }
     for (int dx = -1; dx <= 1; ++dx)
-      for (int dy = -1; dy <= 1; ++dy)
-        for (int dz = -1; dz <= 1; ++dz) {
-          const int k = find(c + Eigen::Vector3i(dx, dy, dz));
-          if (k < 0) continue;
+      for (int dy = -1; dy <= 1; ++dy) {
+        const std::uint64_t first = key(c + Eigen::Vector3i(dx, dy, -1)), last = first + 2;
+        for (auto it = std::lower_bound(keys.begin(), keys.end(), first); it != keys.end() && *it <= last; ++it) {
+          const std::size_t k = static_cast<std::size_t>(it - keys.begin());
           for (std::size_t a = start[k]; a < start[k + 1]; ++a)
             if (f(byCell[a].second)) return true;
         }
+      }
     return false;
   }
 };
@@ -184,9 +198,12 @@ Eigen::VectorXd coherentResiduals(const CellNeighbourhoods& N, const Eigen::Vect
   tbb::parallel_for(std::size_t(0), N.members.size(), [&](std::size_t c) {
     const std::vector<int>& m = N.members[c];
     if (static_cast<int>(m.size()) < minCount) return;
-    std::vector<double> v(m.size());
+    thread_local std::vector<double> v;
+    v.resize(m.size());
     for (std::size_t k = 0; k < m.size(); ++k) v[k] = r[m[k]];
-    trend[c] = median(v);
+    const auto mid = v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2);
+    std::nth_element(v.begin(), mid, v.end());
+    trend[c] = *mid;  // the median, as median(v)
   });
   Eigen::VectorXd out(r.size());
   for (Eigen::Index i = 0; i < r.size(); ++i) out[i] = r[i] - trend[N.cellOf[i]];
@@ -1228,6 +1245,7 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
   const Eigen::MatrixX3d generator0 = S.generatorPositions(), manifold0 = S.manifoldPositions();
   const std::vector<SurfacePoint> edgeSites =
       o.scheme == Scheme::Robust && o.boundaryWeight > 0 ? boundarySites(S, 4) : std::vector<SurfacePoint>{};
+  std::unique_ptr<CellNeighbourhoods> cellsOfD;  // built by the first level that needs them for D
   for (int level = 1; level <= o.levels; ++level) {
     const auto tl = Clock::now();
     // The polyhedron levels have few unknowns: a spatially even subsample of the data fits them as
@@ -1252,9 +1270,16 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
       P = project(S, Dl, nullptr, o.threads);
     }
     globalOnD = false;
-    const CellNeighbourhoods cells =
-        o.scheme == Scheme::Robust && level >= 2 && o.coherenceCell > 0 ? cellNeighbourhoods(Dl, o.coherenceCell)
-                                                                        : CellNeighbourhoods{};
+    // The coherent residuals' neighbourhoods, built once for all of D (levels 2 and 3 of a fit whose
+    // level 2 fits every point share them).
+    CellNeighbourhoods subsampleCells;
+    if (o.scheme == Scheme::Robust && level >= 2 && o.coherenceCell > 0) {
+      if (&Dl != &D)
+        subsampleCells = cellNeighbourhoods(Dl, o.coherenceCell);
+      else if (!cellsOfD)
+        cellsOfD = std::make_unique<CellNeighbourhoods>(cellNeighbourhoods(D, o.coherenceCell));
+    }
+    const CellNeighbourhoods& cells = &Dl == &D && cellsOfD ? *cellsOfD : subsampleCells;
     // Progress measure: the RMS, or with robust weights the weighted RMS under the weights of the step
     // (spurious points that the weights rightly ignore must not make a good step look worse, and a
     // feature that the step finally reaches must count).
