@@ -46,20 +46,9 @@ struct Projection {
   Eigen::MatrixX3d normals;
 };
 
-// The data's closest points on S: global (cold) without seeds; with seeds either local refinements
-// (no index) or, `certified`, global answers warm-started from them.
-Projection project(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const std::vector<SurfacePoint>* seeds,
-                   int threads, bool certified = false) {
-  SurfaceQueryOptions qo;
-  qo.resolution = 3;
-  qo.buildIndex = seeds == nullptr || certified;
-  qo.rayIndex = false;  // closest points only
-  const SurfaceQuery Q(S, qo);
-  const std::vector<ClosestPoint> cp = !seeds    ? Q.closestPoints(D, threads)
-                                       : certified ? Q.closestPointsSeeded(D, *seeds, threads)
-                                                   : Q.closestPointsFrom(D, *seeds, threads);
+Projection projection(const std::vector<ClosestPoint>& cp) {
   Projection P;
-  const Eigen::Index n = D.rows();
+  const Eigen::Index n = static_cast<Eigen::Index>(cp.size());
   P.feet.resize(n);
   P.distance.resize(n);
   P.signedDistance.resize(n);
@@ -71,6 +60,20 @@ Projection project(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const st
     P.normals.row(i) = cp[i].normal.transpose();
   }
   return P;
+}
+
+// The data's closest points on S: global (cold) without seeds; with seeds either local refinements
+// (no index) or, `certified`, global answers warm-started from them.
+Projection project(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const std::vector<SurfacePoint>* seeds,
+                   int threads, bool certified = false) {
+  SurfaceQueryOptions qo;
+  qo.resolution = 3;
+  qo.buildIndex = seeds == nullptr || certified;
+  qo.rayIndex = false;  // closest points only
+  const SurfaceQuery Q(S, qo);
+  return projection(!seeds      ? Q.closestPoints(D, threads)
+                    : certified ? Q.closestPointsSeeded(D, *seeds, threads)
+                                : Q.closestPointsFrom(D, *seeds, threads));
 }
 
 double rms(const Eigen::VectorXd& d) { return d.size() ? std::sqrt(d.squaredNorm() / static_cast<double>(d.size())) : 0.0; }
@@ -820,7 +823,10 @@ void principalAxes(const Eigen::MatrixX3d& X, const Eigen::VectorXd& weights, Ei
 }
 
 // Initial alignment: principal axes + scale (24 right-handed axis assignments), then trimmed similarity ICP.
-Similarity align(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const FitOptions& o) {
+// `all`: the global projection of D onto sim(S), from the alignment's own index of S (a similarity
+// keeps closest points: the feet of sim^-1(D) on S, distances times s, normals turned by R), so that
+// the aligned surface needs no index of its own.
+Similarity align(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const FitOptions& o, Projection& all) {
   SurfaceQueryOptions qo;
   qo.resolution = 3;
   qo.rayIndex = false;  // closest points only
@@ -1050,7 +1056,12 @@ Similarity align(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const FitO
   // The final refinement on all data, or on an even subsample when the levels subsample too.
   // All but its last 3 iterations run on the proxy (they only bring the similarity near the
   // optimum: on control 1's six dense fits the final distances then move by < 0.0005 mm).
-  return icp(best, o.samplesPerVertex > 0 ? evenSubsample(D, 5000) : D, std::max(1, o.alignIterations), 3, nullptr);
+  const Similarity sim = icp(best, o.samplesPerVertex > 0 ? evenSubsample(D, 5000) : D, std::max(1, o.alignIterations), 3, nullptr);
+  all = projection(Q.closestPoints(((D.rowwise() - sim.t.transpose()) * sim.R) / sim.s, o.threads));
+  all.distance *= sim.s;
+  all.signedDistance *= sim.s;
+  all.normals = all.normals * sim.R.transpose();
+  return sim;
 }
 
 // Seed scheme, level 3: each patch fitted alone to the data projecting into its support, with the
@@ -1232,9 +1243,8 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
   bool globalOnD = false;
   if (o.align) {
     const auto ta = Clock::now();
-    const Similarity sim = align(S, D, o);
+    const Similarity sim = align(S, D, o, P);
     S.setGeneratorPositions(sim.apply(S.generatorPositions()));
-    P = project(S, D, nullptr, o.threads);
     globalOnD = true;
     report(0, o.alignIterations, secondsSince(ta), P);
   }
