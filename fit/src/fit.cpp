@@ -70,6 +70,11 @@ Projection project(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const st
   qo.resolution = 3;
   qo.buildIndex = seeds == nullptr || certified;
   qo.rayIndex = false;  // closest points only
+  // A level's own projections (local refinements from the last feet) only set up its next system: they
+  // stop after a Newton step of up to 1e-4 of the surface's size (0.0035 mm on a capitate) instead of
+  // 1e-6, a step taken on the surface's quadratic model, which leaves the foot off by ~|S'''| |step|^3,
+  // ~1e-9 mm; most then need one evaluation fewer. The reports' global projections keep the default.
+  if (seeds && !certified) qo.tolerance = 1e-10;
   const SurfaceQuery Q(S, qo);
   return projection(!seeds      ? Q.closestPoints(D, threads)
                     : certified ? Q.closestPointsSeeded(D, *seeds, threads)
