@@ -46,6 +46,12 @@ struct Projection {
   Eigen::MatrixX3d normals;
 };
 
+// Tessellation cells per quad side of the fit's query indexes. The indexes only seed and cull (the
+// answers are refined on the smooth surface), so their cost decides: 2 x 2 cells (8 triangles a quad
+// instead of 18) cost less to build and answer as fast on the fits' surfaces (a dense fit's 648 quads,
+// a default fit's 162; docs/fit.md, twenty-third session).
+constexpr int kFitIndexResolution = 2;
+
 Projection projection(const std::vector<ClosestPoint>& cp) {
   Projection P;
   const Eigen::Index n = static_cast<Eigen::Index>(cp.size());
@@ -67,7 +73,7 @@ Projection projection(const std::vector<ClosestPoint>& cp) {
 Projection project(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const std::vector<SurfacePoint>* seeds,
                    int threads, bool certified = false) {
   SurfaceQueryOptions qo;
-  qo.resolution = 3;
+  qo.resolution = kFitIndexResolution;
   qo.buildIndex = seeds == nullptr || certified;
   qo.rayIndex = false;  // closest points only
   // A level's own projections (local refinements from the last feet) only set up its next system: they
@@ -833,7 +839,7 @@ void principalAxes(const Eigen::MatrixX3d& X, const Eigen::VectorXd& weights, Ei
 // the aligned surface needs no index of its own.
 Similarity align(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const FitOptions& o, Projection& all) {
   SurfaceQueryOptions qo;
-  qo.resolution = 3;
+  qo.resolution = kFitIndexResolution;
   qo.rayIndex = false;  // closest points only
   const SurfaceQuery Q(S, qo);
   const Tessellation& T = Q.tessellation();
