@@ -1068,10 +1068,16 @@ Similarity align(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const FitO
   // All but its last 3 iterations run on the proxy (they only bring the similarity near the
   // optimum: on control 1's six dense fits the final distances then move by < 0.0005 mm).
   const Similarity sim = icp(best, o.samplesPerVertex > 0 ? evenSubsample(D, 5000) : D, std::max(1, o.alignIterations), 3, nullptr);
-  all = projection(Q.closestPoints(((D.rowwise() - sim.t.transpose()) * sim.R) / sim.s, o.threads));
-  all.distance *= sim.s;
-  all.signedDistance *= sim.s;
-  all.normals = all.normals * sim.R.transpose();
+  if (sim.s > 0 && std::isfinite(sim.s) && sim.R.allFinite() && sim.t.allFinite()) {
+    all = projection(Q.closestPoints(((D.rowwise() - sim.t.transpose()) * sim.R) / sim.s, o.threads));
+    all.distance *= sim.s;
+    all.signedDistance *= sim.s;
+    all.normals = all.normals * sim.R.transpose();
+  } else {  // a degenerate similarity (no scale): the aligned surface is projected onto directly
+    ManifoldSurface aligned = S;
+    aligned.setGeneratorPositions(sim.apply(S.generatorPositions()));
+    all = project(aligned, D, nullptr, o.threads);
+  }
   return sim;
 }
 
