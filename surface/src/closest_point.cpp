@@ -1091,6 +1091,13 @@ ClosestPoint SurfaceQuery::closestPointFrom(const Eigen::Vector3d& x, const Foot
 
 namespace {
 
+// Every cache line of the `bytes` at p, fetched for writing.
+inline void prefetchForWrite(const void* p, std::size_t bytes) {
+  const char* b = static_cast<const char*>(p);
+  for (std::size_t o = 0; o < bytes; o += 64) __builtin_prefetch(b + o, 1);
+  __builtin_prefetch(b + bytes - 1, 1);
+}
+
 std::vector<int> mortonOrder(const Eigen::Ref<const Eigen::MatrixX3d>& X) {
   const Eigen::Index n = X.rows();
   std::vector<int> order(n);
@@ -1159,6 +1166,15 @@ std::vector<ClosestPoint> SurfaceQuery::closestPoints(const Eigen::Ref<const Eig
     Eigen::Vector3d prev;
     for (int k = begin; k < end; ++k) {
       const int i = order[k];
+      // The queries run in Morton order, so their input rows and output entries are scattered over
+      // the arrays: fetch the ones two queries ahead (a cold query takes ~2 us, a cache miss ~0.1 us).
+      // 1M queries: 0.48 -> 0.52 M/s on one core (docs/benchmarks.md, twenty-third session).
+      if (k + 2 < end) {
+        const int j = order[k + 2];
+        for (int c = 0; c < 3; ++c) __builtin_prefetch(X.data() + j + static_cast<Eigen::Index>(c) * X.outerStride());
+        prefetchForWrite(&out[j], sizeof(ClosestPoint));
+        if (models) prefetchForWrite(&(*models)[j], sizeof(FootModel));
+      }
       const Eigen::Vector3d x = X.row(i).transpose();
       // Any surface point bounds the smooth distance from above: |x - S(prev)| >= d*.
       const double r0 = havePrev ? (x - prev).norm() : std::numeric_limits<double>::infinity();
