@@ -89,12 +89,15 @@ Projection project(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const st
 
 double rms(const Eigen::VectorXd& d) { return d.size() ? std::sqrt(d.squaredNorm() / static_cast<double>(d.size())) : 0.0; }
 
-double median(std::vector<double> v) {
+// The median of v (the upper one of an even count), reordering v.
+double medianInPlace(std::vector<double>& v) {
   if (v.empty()) return 0;
   const auto mid = v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2);
   std::nth_element(v.begin(), mid, v.end());
   return *mid;
 }
+
+double median(std::vector<double> v) { return medianInPlace(v); }
 
 // Tukey biweights of signed residuals on a MAD scale.
 Eigen::VectorXd tukeyWeights(const Eigen::VectorXd& r, double c, double minSigma) {
@@ -143,32 +146,21 @@ struct CellGrid {
     return ((static_cast<std::uint64_t>(c[0]) & m) << 42) | ((static_cast<std::uint64_t>(c[1]) & m) << 21) |
            (static_cast<std::uint64_t>(c[2]) & m);
   }
-  /// Index of the occupied cell c, or -1 (also for cells outside the grid's range).
-  int find(const Eigen::Vector3i& c) const {
-    if (c.minCoeff() < 0 || c.maxCoeff() >= (1 << 21)) return -1;
-    const auto it = std::lower_bound(keys.begin(), keys.end(), key(c));
-    return it != keys.end() && *it == key(c) ? static_cast<int>(it - keys.begin()) : -1;
-  }
   /// Calls f(point) for the points of the 3x3x3 block around cell c until f returns true; returns
-  /// whether it did. The cells in (dx, dy, dz) order, dz fastest. The three cells of one (dx, dy)
-  /// have consecutive keys (z is the key's low bits), so one search finds the first occupied one and
-  /// the others follow it in `keys`: 9 binary searches per block instead of 27.
+  /// whether it did. The cells in (dx, dy, dz) order, dz fastest; cells outside the grid's range hold
+  /// nothing. The cells of one (dx, dy) have consecutive keys (z is the key's low bits), so one search
+  /// finds the first occupied one and the others follow it in `keys`: 9 binary searches per block
+  /// instead of 27.
   template <class F>
   bool anyInBlock(const Eigen::Vector3i& c, F&& f) const {
-    if (c.minCoeff() < 1 || c.maxCoeff() >= (1 << 21) - 1) {  // not from this grid's points: one by one
-      for (int dx = -1; dx <= 1; ++dx)
-        for (int dy = -1; dy <= 1; ++dy)
-          for (int dz = -1; dz <= 1; ++dz) {
-            const int k = find(c + Eigen::Vector3i(dx, dy, dz));
-            if (k < 0) continue;
-            for (std::size_t a = start[k]; a < start[k + 1]; ++a)
-              if (f(byCell[a].second)) return true;
-          }
-      return false;
-    }
+    constexpr int kRange = 1 << 21;
+    const int zLo = std::max(c[2] - 1, 0), zHi = std::min(c[2] + 1, kRange - 1);
+    if (zLo > zHi) return false;
     for (int dx = -1; dx <= 1; ++dx)
       for (int dy = -1; dy <= 1; ++dy) {
-        const std::uint64_t first = key(c + Eigen::Vector3i(dx, dy, -1)), last = first + 2;
+        const int x = c[0] + dx, y = c[1] + dy;
+        if (x < 0 || x >= kRange || y < 0 || y >= kRange) continue;
+        const std::uint64_t first = key(Eigen::Vector3i(x, y, zLo)), last = key(Eigen::Vector3i(x, y, zHi));
         for (auto it = std::lower_bound(keys.begin(), keys.end(), first); it != keys.end() && *it <= last; ++it) {
           const std::size_t k = static_cast<std::size_t>(it - keys.begin());
           for (std::size_t a = start[k]; a < start[k + 1]; ++a)
@@ -215,9 +207,7 @@ Eigen::VectorXd coherentResiduals(const CellNeighbourhoods& N, const Eigen::Vect
     thread_local std::vector<double> v;
     v.resize(m.size());
     for (std::size_t k = 0; k < m.size(); ++k) v[k] = r[m[k]];
-    const auto mid = v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2);
-    std::nth_element(v.begin(), mid, v.end());
-    trend[c] = *mid;  // the median, as median(v)
+    trend[c] = medianInPlace(v);
   });
   Eigen::VectorXd out(r.size());
   for (Eigen::Index i = 0; i < r.size(); ++i) out[i] = r[i] - trend[N.cellOf[i]];
