@@ -18,6 +18,7 @@ struct FitArgs {
   double boundaryWeight = fit::FitOptions{}.boundaryWeight;
   bool quiet = false, dense = false, shapePrior = false;
   bool refinementGiven = false;
+  int level3Iterations = -1;  // -1: the preset's (0 by default, 1 with --dense)
 };
 
 nlohmann::json levelJson(const fit::LevelReport& r) {
@@ -51,6 +52,7 @@ int runFit(const FitArgs& a) {
   o.threads = a.threads;
   o.boundaryWeight = a.boundaryWeight;
   o.maxIterations = a.maxIterations;
+  if (a.level3Iterations >= 0) o.level3Iterations = a.level3Iterations;
   o.shapePrior = a.shapePrior;
   if (!a.quiet) o.progress = [](const std::string& line) { std::cerr << "carpus fit: " << line << std::endl; };
   const fit::FitResult r = fitSurface(X, G, o);
@@ -108,13 +110,18 @@ CommandRunner setupFit(CLI::App& app) {
                  "data, as a fraction of the data's weight; 0 = off")
       ->check(CLI::NonNegativeNumber)
       ->capture_default_str();
+  app.add_option("--level3-iterations", a->level3Iterations,
+                 "Level 3 takes this many iterations at most and then ends as converged; 0 = until the RMS change "
+                 "is small (default 0; 1 with --dense)")
+      ->check(CLI::Range(0, 1000));
   app.add_option("--max-iterations", a->maxIterations, "Iterations per level at most")
       ->check(CLI::Range(1, 1000))
       ->capture_default_str();
   app.add_option("--threads", a->threads, "Threads (0 = all cores)")->check(CLI::Range(0, 1024));
   app.add_flag("--dense", a->dense,
                "Preset for one dense scan (mesh vertices, 10k-100k points): 2 refinement steps unless --refinement "
-               "is given, point-to-plane levels 1-2 on even subsamples, coarse levels stopped early (docs/fit.md)");
+               "is given, point-to-plane levels 1-2 on even subsamples, coarse levels stopped early, one level-3 "
+               "step (docs/fit.md)");
   app.add_flag("--shape-prior", a->shapePrior,
                "Robust scheme: keep the generator's curvature where data are missing (centroid constraints toward "
                "the generator's umbrella vectors instead of zero)");

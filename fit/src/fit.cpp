@@ -418,12 +418,18 @@ bool solveLevel(const std::vector<SparseWeights>& rows, const std::vector<Surfac
     const auto first = blockRow.begin() + blockStart[j], last = blockRow.begin() + blockStart[j + 1];
     return static_cast<std::int64_t>(std::lower_bound(first, last, i) - blockRow.begin());
   };
+  // Per thread, a free DOF's position among the columns of the quad at hand (written for the quad's
+  // columns before its rows are read; each row's free columns are among them).
+  tbb::enumerable_thread_specific<std::vector<int>> colPositions(
+      [&] { return std::vector<int>(static_cast<std::size_t>(nFree), -1); });
   auto buildBlock = [&](int q) {
     Block& B = blocks[q];
     const std::vector<int>& cols = quadCols[q];
     const int r0 = start[q], r1 = start[q + 1];
     const int K = static_cast<int>(cols.size());
     if (K == 0) return;
+    std::vector<int>& colPos = colPositions.local();
+    for (int j = 0; j < K; ++j) colPos[cols[j]] = j;
     const int m = r1 - r0;
     Eigen::MatrixXd A = Eigen::MatrixXd::Zero(m, K);   // sqrt(w) a_r
     Eigen::MatrixX3d T(m, 3);                          // sqrt(w) (d_r - fixed part)
@@ -437,8 +443,7 @@ bool solveLevel(const std::vector<SparseWeights>& rows, const std::vector<Surfac
           target -= a * X.row(i);
           continue;
         }
-        const int j = static_cast<int>(std::lower_bound(cols.begin(), cols.end(), f) - cols.begin());
-        A(k, j) += sw * a;
+        A(k, colPos[f]) += sw * a;
       }
       T.row(k) = sw * target;
     }
@@ -1178,6 +1183,7 @@ FitOptions denseScanOptions() {
   o.tangentWeight = 0.01;
   o.samplesPerVertex = 40;
   o.coarseTolerance = 0.03;
+  o.level3Iterations = 1;
   return o;
 }
 
@@ -1205,6 +1211,7 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
     if (!D.row(i).allFinite()) CARPUS_THROW_INPUT("fit: data point ", i, " has a non-finite coordinate");
   if (o.levels < 1 || o.levels > 3) CARPUS_THROW_INPUT("fit: levels must be 1, 2 or 3, got ", o.levels);
   if (o.maxIterations < 1) CARPUS_THROW_INPUT("fit: maxIterations must be >= 1");
+  if (o.level3Iterations < 0) CARPUS_THROW_INPUT("fit: level3Iterations must be >= 0, got ", o.level3Iterations);
   if (!(o.tolerance > 0)) CARPUS_THROW_INPUT("fit: tolerance must be > 0");
   if (!(o.beta >= 0) || !(o.alphaC >= 0) || !(o.smoothness >= 0) || !(o.damping >= 0))
     CARPUS_THROW_INPUT("fit: beta, alphaC, smoothness and damping must be >= 0");
@@ -1331,7 +1338,10 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
     // level-2 chord step that made the fit worse).
     bool fullStep = false;
     double lastChange = std::numeric_limits<double>::infinity();  // the last accepted step's, relative
-    for (it = 1; it <= o.maxIterations; ++it) {
+    // Level 3 with a fixed number of steps (FitOptions::level3Iterations) ends as converged after them.
+    const bool fixedSteps = level == 3 && o.level3Iterations > 0 && o.level3Iterations < o.maxIterations;
+    const int maxIterations = fixedSteps ? o.level3Iterations : o.maxIterations;
+    for (it = 1; it <= maxIterations; ++it) {
       bool chordTaken = false;  // this iteration's step was a chord step
       const ManifoldSurface before = S;  // the step is undone if it makes the fit worse
       const Projection projectionBefore = P;
@@ -1409,6 +1419,15 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
           }
           patchReg.resize(S.nCharts() * nc, S.nCharts() * nc);
           patchReg.setFromTriplets(rt.begin(), rt.end());
+          if (nFree == 0) {  // no patch has enough data: level 3 keeps level 2's surface
+            std::ostringstream os;
+            os << "level 3 fitted no patch: none has the " << minPts << " data points a patch needs (" << n
+               << " points over " << S.nCharts() << " patches); the surface is level 2's";
+            res.warnings.push_back(os.str());
+            it = 0;
+            converged = true;
+            break;
+          }
         }
         // Open boundary (robust scheme): rows that pull the boundary curve to the nearest data, so
         // that an open end stops at the outermost slice instead of extending beyond it.
@@ -1502,7 +1521,8 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
       P = project(S, D, nullptr, o.threads);
     }
     globalOnD = true;
-    report(level, std::min(it, o.maxIterations), secondsSince(tl), P);
+    if (fixedSteps && it > maxIterations) converged = true;
+    report(level, std::min(it, maxIterations), secondsSince(tl), P);
     res.levels.back().patchesFitted = patchesFitted;
     if (!converged && res.status != Status::NumericalIssue) {
       res.status = Status::NoConvergence;

@@ -139,7 +139,7 @@ void bindFit(py::module_& m) {
       "fit_surface",
       [](const py::object& points, const py::object& generator, int levels, const std::string& scheme,
          const py::object& k, int threads, int refinement, bool align, int maxIterations, double tolerance,
-         double boundaryWeight, const py::object& dataBoundary, bool shapePrior) {
+         double boundaryWeight, const py::object& dataBoundary, bool shapePrior, int level3Iterations) {
         const Eigen::MatrixX3d X = pointsArg(points, "points");
         const Polyhedron G = generatorArg(generator);
         FitOptions o;
@@ -153,6 +153,7 @@ void bindFit(py::module_& m) {
         o.tolerance = tolerance;
         o.boundaryWeight = boundaryWeight;
         o.shapePrior = shapePrior;
+        o.level3Iterations = level3Iterations;
         if (!dataBoundary.is_none()) o.dataBoundary = pointsArg(dataBoundary, "data_boundary");
         py::gil_scoped_release release;
         return fitSurface(X, G, o);
@@ -160,10 +161,10 @@ void bindFit(py::module_& m) {
       py::arg("points"), py::arg("generator"), py::arg("levels") = 3, py::arg("scheme") = "robust",
       py::arg("k") = 2, py::arg("threads") = 0, py::kw_only(), py::arg("refinement") = 1, py::arg("align") = true,
       py::arg("max_iterations") = 15, py::arg("tolerance") = 5e-3, py::arg("boundary_weight") = 0.01,
-      py::arg("data_boundary") = py::none(), py::arg("shape_prior") = false,
+      py::arg("data_boundary") = py::none(), py::arg("shape_prior") = false, py::arg("level3_iterations") = 0,
       "fit_surface(points, generator, levels=3, scheme='robust', k=2, threads=0, *, refinement=1, align=True,\n"
       "            max_iterations=15, tolerance=5e-3, boundary_weight=0.01, data_boundary=None,\n"
-      "            shape_prior=False) -> FitResult\n\n"
+      "            shape_prior=False, level3_iterations=0) -> FitResult\n\n"
       "Hierarchical fit of the manifold surface of `generator` (a Polyhedron, a Mesh or a mesh file) to "
       "`points` ((n, 3) mm, n >= 20): principal-axes + similarity-ICP alignment (align), then level 1 "
       "(generator vertices), 2 (manifold vertices), 3 (patch control points), each iterating closest-point "
@@ -173,7 +174,8 @@ void bindFit(py::module_& m) {
       "cores. Open generators (robust scheme): boundary_weight pulls the surface's boundary to the nearest "
       "data (0 = off), or to data_boundary ((m, 3) mm: the data's own open boundary, e.g. "
       "the points of Mesh.boundary_vertices() of a cut mesh), which also guides the alignment. shape_prior: keep the generator's curvature where data are missing "
-      "(robust scheme). Raises InvalidInput for bad input (too few points, a non-finite row, bad options); numerical "
+      "(robust scheme). level3_iterations > 0: level 3 takes at most that many iterations and then ends as "
+      "converged. Raises InvalidInput for bad input (too few points, a non-finite row, bad options); numerical "
       "trouble comes back as FitResult.status. Releases the GIL (docs/fit.md).");
   m.def(
       "distance_statistics", [](const py::object& d) {

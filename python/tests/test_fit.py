@@ -124,6 +124,21 @@ def test_shape_prior_changes_only_what_the_data_leave_open(lunate, lunate_points
     assert V0.shape == V1.shape and np.abs(V1 - V0).max() > 1e-4
 
 
+def test_level3_iterations_caps_level_3(lunate):
+    """level3_iterations=1 (the dense preset's setting): level 3 takes one step and ends as converged, where
+    it would otherwise go on (CT contours, two refinement steps)."""
+    G = fit.phantom_generator(lunate)
+    P = fit.sample_ct(lunate, spacing_mm=0.1, noise_mm=0.02, seed=3)
+    one = fit.fit_surface(P, G, refinement=2, level3_iterations=1)
+    assert one.status == carpus.Status.Success, one.message
+    assert one.levels[-1].level == 3 and one.levels[-1].iterations == 1 and one.levels[-1].patches_fitted > 0
+    assert one.levels[-1].rms_mm < one.levels[-2].rms_mm
+    more = fit.fit_surface(P, G, refinement=2)
+    assert more.levels[-1].iterations > 1
+    with pytest.raises(carpus.InvalidInput, match=r"^fit: level3Iterations must be >= 0, got -1$"):
+        fit.fit_surface(P, G, level3_iterations=-1)
+
+
 def test_errors_carry_the_cpp_message(lunate, lunate_fit):
     with pytest.raises(carpus.InvalidInput, match=r"unknown phantom shape 'femur'; known shapes: scaphoid, lunate"):
         fit.make_shape("femur")

@@ -122,6 +122,27 @@ TEST(Fit, LeavesTheCallersOpenMPSettingAsItWas) {
   EXPECT_LT(a.final.meanMm, 0.03);
 }
 
+// Too few points for any patch (1,810 contour points over the 642 patches of two refinement steps, 25
+// needed each): level 3 keeps level 2's surface and says so, instead of failing as a numerical issue.
+TEST(Fit, Level3WithoutEnoughDataForAnyPatchKeepsLevel2) {
+  const PhantomShape shape = makeShape("lunate");
+  CtOptions co;
+  co.contourSpacing = 0.3;
+  const CtSampling ct = sampleCt(shape, co);
+  const Polyhedron g = Polyhedron::fromMesh(phantomGenerator(shape), "lunate generator");
+  FitOptions o;
+  o.surface.levels = 2;
+  const FitResult r = fitSurface(ct.points, g, o);
+  ASSERT_EQ(r.levels.size(), 4u);
+  EXPECT_NE(r.status, Status::NumericalIssue) << r.message;
+  EXPECT_EQ(r.levels[3].iterations, 0);
+  EXPECT_EQ(r.levels[3].patchesFitted, 0);
+  EXPECT_NEAR(r.levels[3].meanMm, r.levels[2].meanMm, 1e-9);  // the same surface, projected again
+  ASSERT_FALSE(r.warnings.empty());
+  EXPECT_THAT(r.warnings.front(), HasSubstr("level 3 fitted no patch: none has the 25 data points a patch needs"));
+  EXPECT_LT(r.final.meanMm, 0.05);
+}
+
 TEST(Fit, BadInput) {
   const PhantomCase c = makeCase("capitate");
   auto message = [&](const Eigen::MatrixX3d& pts) {
@@ -158,6 +179,7 @@ TEST(Fit, SeedSchemeWithPerPatchFitsAndGridConstraints) {
 TEST(Fit, ChordStepsReachWhatFullSolvesReach) {
   const PhantomCase c = makeCase("scaphoid");
   FitOptions o = denseScanOptions();
+  o.level3Iterations = 0;  // level 3 until its RMS change is small (the preset takes one step)
   o.chordSteps = false;
   const FitResult full = fitSurface(c.ct.points, c.generator, o);
   o.chordSteps = true;
@@ -181,8 +203,35 @@ TEST(Fit, ChordStepsReachWhatFullSolvesReach) {
   EXPECT_NEAR(hausChord, hausFull, 0.05 * hausFull);
 }
 
+// The dense preset takes one level-3 step (FitOptions::level3Iterations). On CT-style data (the phantom
+// scaphoid: 1 mm slices) level 3 run until its RMS change is small keeps lowering the data-to-surface
+// distance for 15 iterations while the surface moves away from the truth between the slices; the one
+// step stays close to it.
+TEST(Fit, DensePresetsOneLevel3StepStaysCloseToTheTruth) {
+  const PhantomCase c = makeCase("scaphoid");
+  FitOptions o = denseScanOptions();
+  const FitResult one = fitSurface(c.ct.points, c.generator, o);
+  o.level3Iterations = 0;
+  const FitResult many = fitSurface(c.ct.points, c.generator, o);
+  ASSERT_EQ(one.status, Status::Success) << one.message;
+  ASSERT_EQ(one.levels.size(), 4u);
+  ASSERT_EQ(many.levels.size(), 4u);
+  double twoOne, hausOne, twoMany, hausMany;
+  truthDistances(one.surface, c.shape, &twoOne, &hausOne);
+  truthDistances(many.surface, c.shape, &twoMany, &hausMany);
+  std::printf("phantom scaphoid, dense preset: one level-3 step: data mean %.5f mm, two-sided %.4f, Hausdorff %.3f mm; "
+              "%d steps: data mean %.5f mm, two-sided %.4f, Hausdorff %.3f mm\n",
+              one.final.meanMm, twoOne, hausOne, many.levels[3].iterations, many.final.meanMm, twoMany, hausMany);
+  EXPECT_EQ(one.levels[3].iterations, 1);
+  EXPECT_LT(one.levels[3].rmsMm, one.levels[2].rmsMm);  // the step was taken, not undone
+  EXPECT_LT(twoOne, 0.03);
+  EXPECT_LT(hausOne, 0.3);
+  EXPECT_LT(twoOne, twoMany);
+}
+
 // On a dense real bone (control 1 capitate, dense preset) level 2 takes chord steps once its steps are
-// small, and level 3's second step (a chord step) is undone: the fit matches the full solves'.
+// small: the fit matches the full solves'. Level 3's second step would be undone: its one step gives
+// the same fit as running it until converged.
 TEST(Fit, ChordStepsOnARealBoneMatchFullSolves) {
   const std::string file = std::string(CARPUS_SHARED_DATA_DIR) + "/manske-carpal/ControlSample1_R_Capitate_Mesh.vtk";
   if (!std::filesystem::exists(file)) GTEST_SKIP() << "real bone data not found at " << file << " (../shared/data absent)";
@@ -204,6 +253,14 @@ TEST(Fit, ChordStepsOnARealBoneMatchFullSolves) {
   EXPECT_NEAR(chord.final.meanMm, full.final.meanMm, 0.01 * full.final.meanMm);
   EXPECT_NEAR(chord.final.maxMm, full.final.maxMm, 0.05 * full.final.maxMm);
   EXPECT_LE(chord.final.maxMm, 0.2);
+  EXPECT_EQ(chord.status, Status::Success) << chord.message;
+  EXPECT_EQ(chord.levels[3].iterations, 1);
+  o.level3Iterations = 0;
+  const FitResult converged = fitSurface(points, g, o);
+  ASSERT_EQ(converged.levels.size(), 4u);
+  EXPECT_EQ(converged.levels[3].iterations, 2);  // the second step, undone, ended the level
+  EXPECT_EQ(converged.final.meanMm, chord.final.meanMm);
+  EXPECT_EQ(converged.final.maxMm, chord.final.maxMm);
 }
 
 // Closest points on a real fitted bone (control 1 capitate, dense preset) for 20,000 points within

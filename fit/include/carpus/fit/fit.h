@@ -50,6 +50,10 @@ struct FitOptions {
   double tolerance = 5e-3;         ///< stop the last level when |RMS change| < tolerance * RMS
   double coarseTolerance = 0;      ///< the same for a level that another level follows (at least tolerance)
   int maxIterations = 15;          ///< per level
+  /// Level 3 takes at most this many iterations (0: maxIterations) and ends as converged when it has
+  /// taken them, without the further iteration that would check the RMS change. On dense scans its
+  /// first step reaches the noise floor and a second one is undone (docs/fit.md).
+  int level3Iterations = 0;
   /// Robust scheme: chord steps, which solve with the factorisation of the level's last full solve (the
   /// new gradient, the old matrix; the same fixed point) instead of assembling and factorising again:
   /// level 3 after its first iteration, level 2 with point-to-plane residuals (tangentWeight < 1) once a
@@ -83,7 +87,8 @@ struct FitOptions {
 /// The defaults keep the parameterisation of fits consistent across subjects (the shape statistics rely
 /// on it). For one dense scan (10k-100k points, e.g. a segmented bone's mesh vertices) where accuracy
 /// and time matter more: two refinement steps, point-to-plane levels 1 and 2 (tangentWeight 0.01) on
-/// even subsamples of 40 points per vertex, coarse levels stopped at a 3% RMS change (docs/fit.md).
+/// even subsamples of 40 points per vertex, coarse levels stopped at a 3% RMS change, one level-3
+/// step (docs/fit.md).
 FitOptions denseScanOptions();
 
 /// Distances from the data points to the surface at the end of a level (mm).
