@@ -452,6 +452,15 @@ TEST_F(CliTest, FitDensePresetAndRefinementOverride) {
     EXPECT_GT((*j)["final"]["mean_mm"].get<double>(), 0.9 * floor);
   }
   EXPECT_EQ(carpusJson("inspect dense.surface")["charts"].get<int>(), carpusJson("inspect base.surface")["charts"].get<int>());
+  // The preset's one level-3 step, and its override.
+  ASSERT_EQ(dense["levels"].size(), 4u);
+  EXPECT_EQ(dense["levels"][3]["iterations"].get<int>(), 1);
+  EXPECT_EQ(dense["status"].get<std::string>(), "Success");
+  const json capped = carpusJson("fit ph/points.xyz -g ph/generator.obj -o capped.surface --level3-iterations 1 -q");
+  EXPECT_EQ(capped["levels"][3]["iterations"].get<int>(), 1);
+  expectFailure(carpus("fit ph/points.xyz -g ph/generator.obj -o bad.surface --level3-iterations -1 -q"), 2,
+                {"--level3-iterations"});
+  EXPECT_FALSE(fs::exists(dir_ / "bad.surface"));
   carpusJson("fit ph/points.xyz -g ph/generator.obj -o dense2.surface --dense --levels 1 -q");
   EXPECT_EQ(carpusJson("inspect dense2.surface")["charts"].get<int>(),
             4 * carpusJson("inspect base.surface")["charts"].get<int>() - 6);  // one more Catmull-Clark step
