@@ -53,6 +53,32 @@ TEST(PointTree, NearestEqualsBruteForceWithAndWithoutHints) {
   EXPECT_EQ(mismatches, 0);
 }
 
+// Samples of a surface (an ellipsoid of 10 x 6 x 4 mm, ~2,500 points, as the alignment's proxy) and
+// queries up to 5 mm off it, where the subtrees are pruned by their points' bounding boxes.
+TEST(PointTree, NearestOnSurfaceSamplesEqualsBruteForceOffTheSurface) {
+  std::mt19937 rng(12);
+  std::normal_distribution<double> g(0, 1);
+  std::uniform_real_distribution<double> off(-5, 5);
+  const Eigen::Vector3d axes(10, 6, 4);
+  Eigen::MatrixX3d P(2500, 3);
+  for (int i = 0; i < P.rows(); ++i) {
+    const Eigen::Vector3d d = Eigen::Vector3d(g(rng), g(rng), g(rng)).normalized();
+    P.row(i) = d.cwiseProduct(axes).transpose();
+  }
+  const PointTree tree(P);
+  int hint = -1;
+  for (int k = 0; k < 3000; ++k) {
+    const Eigen::Vector3d d = Eigen::Vector3d(g(rng), g(rng), g(rng)).normalized();
+    const Eigen::Vector3d q = d.cwiseProduct(axes) + off(rng) * d;
+    Eigen::Index brute = 0;
+    const double best = (P.rowwise() - q.transpose()).rowwise().squaredNorm().minCoeff(&brute);
+    double d2 = -1;
+    hint = tree.nearest(q, hint, &d2);  // the previous query's answer: a far hint as often as a near one
+    ASSERT_DOUBLE_EQ(d2, best) << "query " << k;
+    ASSERT_DOUBLE_EQ((P.row(hint).transpose() - q).squaredNorm(), best) << "query " << k;
+  }
+}
+
 TEST(PointTree, ExactPointsAndDuplicatesAreFoundAtZeroDistance) {
   Eigen::MatrixX3d P(5, 3);
   P << 0, 0, 0, 1, 0, 0, 1, 0, 0, 0, 2, 0, 0, 0, 3;
