@@ -303,17 +303,24 @@ bool solveLevel(const std::vector<SparseWeights>& rows, const std::vector<Surfac
   const int b = coupled ? 3 : 1;  // scalar unknowns per free DOF
   const Eigen::Index dim = static_cast<Eigen::Index>(b) * nFree;
   const Eigen::Index n = static_cast<Eigen::Index>(rows.size());
-  // Rows grouped by the quad of their foot point.
+  // Rows grouped by the quad of their foot point ("quad" below: a group). With few free DOFs (a
+  // generator's vertices) and a few rows per quad (level 1 on a subsample: ~3), every row shares most of
+  // its columns with every other: one group, one product over all rows instead of hundreds of products
+  // over a few rows each (level 1 of a dense fit 10-15% faster). With many rows per quad the quads' own
+  // products are cheaper than the dense one.
   int nQuads = 0;
   for (const auto& f : feet) nQuads = std::max(nQuads, f.quad + 1);
+  const bool oneGroup = nFree <= 64 && n < 8 * static_cast<Eigen::Index>(nQuads);
+  auto groupOf = [&](Eigen::Index r) { return oneGroup ? 0 : feet[static_cast<std::size_t>(r)].quad; };
+  if (oneGroup) nQuads = 1;
   std::vector<int> start(static_cast<std::size_t>(nQuads) + 1, 0), order(static_cast<std::size_t>(n));
   for (Eigen::Index r = 0; r < n; ++r)
-    if (w[r] > 0) ++start[feet[r].quad + 1];
+    if (w[r] > 0) ++start[groupOf(r) + 1];
   for (int q = 0; q < nQuads; ++q) start[q + 1] += start[q];
   {
     std::vector<int> fill(start.begin(), start.end() - 1);
     for (Eigen::Index r = 0; r < n; ++r)
-      if (w[r] > 0) order[fill[feet[r].quad]++] = static_cast<int>(r);
+      if (w[r] > 0) order[fill[groupOf(r)]++] = static_cast<int>(r);
   }
   // A quad's contribution, K = quadCols[q].size() (empty for a quad without rows): the lower triangles
   // of the K x K matrices C[p] = sum_r a_r a_r^T M_r(c, c') for the metric entries p = (c, c'), c <= c'
