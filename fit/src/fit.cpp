@@ -956,8 +956,9 @@ Similarity align(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const FitO
         t.byDist[i] = {cp[i].distance, static_cast<int>(i)};
       }
     }
-    std::sort(t.byDist.begin(), t.byDist.end());
-    t.keep = std::max<std::size_t>(6, t.byDist.size() * 9 / 10);
+    // The `keep` nearest first (among themselves in no particular, but a deterministic, order).
+    t.keep = std::min(t.byDist.size(), std::max<std::size_t>(6, t.byDist.size() * 9 / 10));
+    std::nth_element(t.byDist.begin(), t.byDist.begin() + static_cast<std::ptrdiff_t>(t.keep), t.byDist.end());
     double sum = 0;
     for (std::size_t k = 0; k < t.keep; ++k) sum += t.byDist[k].first * t.byDist[k].first;
     t.rms = std::sqrt(sum / static_cast<double>(t.keep)) * sim.s;
