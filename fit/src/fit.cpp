@@ -1347,7 +1347,7 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
     bool fullStep = false;
     double lastChange = std::numeric_limits<double>::infinity();  // the last accepted step's, relative
     // Level 3 with a fixed number of steps (FitOptions::level3Iterations) ends as converged after them.
-    const bool fixedSteps = level == 3 && o.level3Iterations > 0 && o.level3Iterations < o.maxIterations;
+    const bool fixedSteps = level == 3 && o.level3Iterations > 0 && o.level3Iterations <= o.maxIterations;
     const int maxIterations = fixedSteps ? o.level3Iterations : o.maxIterations;
     for (it = 1; it <= maxIterations; ++it) {
       bool chordTaken = false;  // this iteration's step was a chord step
@@ -1427,12 +1427,16 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
           }
           patchReg.resize(S.nCharts() * nc, S.nCharts() * nc);
           patchReg.setFromTriplets(rt.begin(), rt.end());
-          if (nFree == 0) {  // no patch has enough data: level 3 keeps level 2's surface
+          if (nFree == 0) {  // no patch has enough data: level 3 takes no (further) step
+            --it;
             std::ostringstream os;
-            os << "level 3 fitted no patch: none has the " << minPts << " data points a patch needs (" << n
-               << " points over " << S.nCharts() << " patches); the surface is level 2's";
+            if (it == 0)
+              os << "level 3 fitted no patch: ";
+            else
+              os << "level 3 stopped after " << it << " iterations: ";
+            os << "none has the " << minPts << " data points a patch needs (" << n << " points over " << S.nCharts()
+               << " patches)" << (it == 0 ? "; the surface is level 2's" : "");
             res.warnings.push_back(os.str());
-            it = 0;
             converged = true;
             break;
           }
