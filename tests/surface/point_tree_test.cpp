@@ -54,7 +54,7 @@ TEST(PointTree, NearestEqualsBruteForceWithAndWithoutHints) {
 }
 
 // Samples of a surface (an ellipsoid of 10 x 6 x 4 mm, ~2,500 points, as the alignment's proxy) and
-// queries up to 5 mm off it, where the subtrees are pruned by their points' bounding boxes.
+// queries up to 5 mm off it, where the ball of the best distance reaches across many split planes.
 TEST(PointTree, NearestOnSurfaceSamplesEqualsBruteForceOffTheSurface) {
   std::mt19937 rng(12);
   std::normal_distribution<double> g(0, 1);
