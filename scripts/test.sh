@@ -18,10 +18,11 @@ source scripts/build_common.sh
 
 summary_pattern='tests passed, [0-9]+ tests? failed out of|No tests were found'
 
-# run_ctest LOG ARGS...: runs ctest on $CARPUS_BUILD_DIR, shows failures, then the summary line;
-# returns ctest's status.
+# run_ctest LOG ARGS...: runs ctest on $CARPUS_BUILD_DIR, shows failures, and leaves the summary line
+# in $summary for the caller to print after its timing line (so the output ends with it); returns
+# ctest's status.
 run_ctest() {
-  local log="$1" status summary
+  local log="$1" status
   shift
   set +e
   ctest --test-dir "$CARPUS_BUILD_DIR" --output-on-failure -j"$CARPUS_JOBS" "$@" >"$log" 2>&1
@@ -35,7 +36,6 @@ run_ctest() {
     summary="ctest failed with status $status before reporting a summary (see $log)"
     [ "$status" -ne 0 ] || status=1
   fi
-  echo "$summary"
   return "$status"
 }
 
@@ -47,6 +47,7 @@ carpus_build all
 echo "carpus: running the tests (log: $CARPUS_BUILD_DIR/ctest.log)"
 run_ctest "$CARPUS_BUILD_DIR/ctest.log" "$@" || status=$?
 echo "carpus: Release build and tests: $((SECONDS - start)) s"
+echo "$summary"
 
 if [ "${CARPUS_SANITIZE_TESTS:-1}" != "0" ]; then
   start=$SECONDS
@@ -64,5 +65,6 @@ if [ "${CARPUS_SANITIZE_TESTS:-1}" != "0" ]; then
   run_ctest "$CARPUS_BUILD_DIR/ctest.log" "${exclude[@]}" "$@" || sanitize_status=$?
   [ "$sanitize_status" -eq 0 ] || status=$sanitize_status
   echo "carpus: sanitizer build and tests: $((SECONDS - start)) s"
+  echo "$summary"
 fi
 exit "$status"
