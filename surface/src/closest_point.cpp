@@ -396,16 +396,18 @@ struct SurfaceQuery::Impl {
       havePosition = true;
       const Eigen::Vector3d r = J.position - x;
       f = r.squaredNorm();
-      const double rn = std::sqrt(f);
-      if (rn <= 1e-15 * scale) {  // on the surface
+      const double onSurface = 1e-15 * scale;
+      if (f <= onSurface * onSurface) {  // on the surface: |r| <= 1e-15 of the size (squared)
         if (fromModel) continue;  // evaluate at p
         out.converged = true;
         keepModel(w0, J);
         break;
       }
       const Eigen::Vector2d g(J.du.dot(r), J.dv.dot(r));
-      const double tangent = std::max(std::abs(g[0]) / (J.du.norm() * rn), std::abs(g[1]) / (J.dv.norm() * rn));
-      if (tangent < 1e-14) {
+      // r normal to the surface: the cosines of its angles with S_u and S_v below 1e-14 (squared: no
+      // square root or division on this chain).
+      const double eu = J.du.squaredNorm(), ev = J.dv.squaredNorm();
+      if (g[0] * g[0] < 1e-28 * eu * f && g[1] * g[1] < 1e-28 * ev * f) {
         if (fromModel) continue;  // evaluate at p
         out.converged = true;
         out.normal = J.du.cross(J.dv);
@@ -496,8 +498,14 @@ struct SurfaceQuery::Impl {
           const double det = h00 * h11 - h01 * h01;
           if (!(det > 0 && h00 > 0)) break;
           const Eigen::Vector2d dn = d - Eigen::Vector2d(h11 * gt[0] - h01 * gt[1], h00 * gt[1] - h01 * gt[0]) / det;
-          if (!dn.allFinite() || (dn - step).norm() > 0.5 * len + 1e-300) break;  // model step far from Newton's: keep Newton's
+          // Model step far from Newton's: keep Newton's. (Squared: no square root on this chain.)
+          const double half = 0.5 * len + 1e-300;
+          if (!dn.allFinite() || (dn - step).squaredNorm() > half * half) break;
+          // Newton on the model converges quadratically: after a correction of c (chart units) the
+          // next one is ~c^2, below 1e-18 once c < 1e-9 (the final steps of a warm query).
+          const bool settled = (dn - d).squaredNorm() < 1e-18;
           d = dn;
+          if (settled) break;
         }
         step = d;
         // The foot error left after this step is ~ |S'''| |step|^3: stop after a step of 1e-5 of the
