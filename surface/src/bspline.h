@@ -26,7 +26,7 @@ struct BSplineBasis1D {
   /// evaluate() with the degree known at compile time (P == degree), or P = -1: the hot paths of a
   /// cubic surface then carry only the closed form below, not the general recursion as well.
   template <int P>
-  int evaluateT(double u, double* N, double* dN = nullptr, double* ddN = nullptr) const {
+  [[gnu::always_inline]] int evaluateT(double u, double* N, double* dN = nullptr, double* ddN = nullptr) const {
     const int p = P >= 0 ? P : degree;
     const int nSpans = nControl - p;
     const double y = (std::clamp(u, -1.0, 1.0) + 1.0) * ih;  // >= 0, so truncation is floor

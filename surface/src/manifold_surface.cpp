@@ -4,12 +4,14 @@
 #include <Eigen/Dense>
 #include <Eigen/Eigenvalues>
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <list>
 #include <mutex>
 #include <tbb/parallel_for.h>
 
 #include "bspline.h"
+#include "evaluation_isa.h"
 #include "carpus/surface/error.h"
 
 namespace carpus {
@@ -59,7 +61,7 @@ struct Chain {
 };
 
 template <typename T>
-inline Chain<T> chainRule(const Holo& h, const T& fu, const T& fv, const T& fuu, const T& fuv, const T& fvv) {
+[[gnu::always_inline]] inline Chain<T> chainRule(const Holo& h, const T& fu, const T& fv, const T& fuu, const T& fuv, const T& fvv) {
   const double ax = h.d1.real(), ay = h.d1.imag();    // dw/dx
   const double bx = -h.d1.imag(), by = h.d1.real();   // dw/dy = i dw/dx
   const double cx = h.d2.real(), cy = h.d2.imag();    // d2w/dx2; d2w/dxdy = i d2w/dx2; d2w/dy2 = -d2w/dx2
@@ -459,7 +461,7 @@ struct PatchValue {
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"  // the basis arrays are filled by evaluate()
 // One patch and its derivatives up to ORDER at w. P is the degree when known at compile time, or -1.
 template <int P, int ORDER>
-static inline PatchValue evaluatePatchT(const ControlPoints& CP, int chart, int deg, int m, Complex w) {
+[[gnu::always_inline]] static inline PatchValue evaluatePatchT(const ControlPoints& CP, int chart, int deg, int m, Complex w) {
   const int d = P >= 0 ? P : deg;
   const BSplineBasis1D basis(deg, m);
   double Nu[kMaxDegree + 1], Nv[kMaxDegree + 1], dNu[kMaxDegree + 1], dNv[kMaxDegree + 1], ddNu[kMaxDegree + 1],
@@ -505,8 +507,9 @@ static inline PatchValue evaluatePatchT(const ControlPoints& CP, int chart, int 
 
 // Core evaluation with derivatives up to ORDER w.r.t. the quad's (s, t) (baseCorner < 0) or the chart
 // coordinates of corner baseCorner. Only the charts whose blend is non-zero at p contribute.
+// Inlined into each of its two builds below (the baseline ISA and AVX2).
 template <int P, int ORDER>
-static SurfaceJet evaluateCoreT(const SurfaceTopology& topo, const ControlPoints& CP, const SurfacePoint& p,
+[[gnu::always_inline]] static inline SurfaceJet evaluateCoreT(const SurfaceTopology& topo, const ControlPoints& CP, const SurfacePoint& p,
                                 int baseCorner) {
   const ChartAtlas& atlas = topo.atlas;
   const BlendFunction& blend = atlas.blend();
@@ -638,14 +641,68 @@ static SurfaceJet evaluateCoreT(const SurfaceTopology& topo, const ControlPoints
   return J;
 }
 
+// The evaluation built twice: for the baseline ISA, and on x86-64 for AVX2 (without FMA, which is a
+// separate extension: every sum and product is rounded exactly as in the baseline build, so the two
+// give the same bits, `ManifoldSurface.Avx2EvaluationGivesTheBaselineBits`), chosen once per process
+// by the CPU. The wider registers take 10% off a second-order evaluation (docs/benchmarks.md,
+// twenty-fifth session).
+template <int P, int ORDER>
+[[gnu::noinline]] static SurfaceJet evaluateBaseline(const SurfaceTopology& topo, const ControlPoints& CP,
+                                                     const SurfacePoint& p, int baseCorner) {
+  return evaluateCoreT<P, ORDER>(topo, CP, p, baseCorner);
+}
+
+#if CARPUS_AVX2_DISPATCH
+template <int P, int ORDER>
+[[gnu::noinline, gnu::target("avx2")]] static SurfaceJet evaluateAvx2(const SurfaceTopology& topo,
+                                                                      const ControlPoints& CP, const SurfacePoint& p,
+                                                                      int baseCorner) {
+  return evaluateCoreT<P, ORDER>(topo, CP, p, baseCorner);
+}
+#endif
+
+namespace {
+std::atomic<bool>& avx2Flag() {
+#if CARPUS_AVX2_DISPATCH
+  static std::atomic<bool> flag{__builtin_cpu_supports("avx2") != 0};
+#else
+  static std::atomic<bool> flag{false};
+#endif
+  return flag;
+}
+}  // namespace
+
+bool detail::avx2EvaluationSupported() {
+#if CARPUS_AVX2_DISPATCH
+  return __builtin_cpu_supports("avx2") != 0;
+#else
+  return false;
+#endif
+}
+
+bool detail::useAvx2Evaluation(bool on) {
+  const bool used = on && avx2EvaluationSupported();
+  avx2Flag().store(used, std::memory_order_relaxed);
+  return used;
+}
+
+template <int P, int ORDER>
+static inline SurfaceJet evaluateDispatch(const SurfaceTopology& topo, const ControlPoints& CP, const SurfacePoint& p,
+                                          int baseCorner) {
+#if CARPUS_AVX2_DISPATCH
+  if (avx2Flag().load(std::memory_order_relaxed)) return evaluateAvx2<P, ORDER>(topo, CP, p, baseCorner);
+#endif
+  return evaluateBaseline<P, ORDER>(topo, CP, p, baseCorner);
+}
+
 static SurfaceJet evaluateCore(const SurfaceTopology& topo, const ControlPoints& CP, const SurfacePoint& p,
                                int baseCorner, int order) {
   const bool cubic = topo.options.degree == 3;
   if (order <= 0)
-    return cubic ? evaluateCoreT<3, 0>(topo, CP, p, baseCorner) : evaluateCoreT<-1, 0>(topo, CP, p, baseCorner);
+    return cubic ? evaluateDispatch<3, 0>(topo, CP, p, baseCorner) : evaluateDispatch<-1, 0>(topo, CP, p, baseCorner);
   if (order == 1)
-    return cubic ? evaluateCoreT<3, 1>(topo, CP, p, baseCorner) : evaluateCoreT<-1, 1>(topo, CP, p, baseCorner);
-  return cubic ? evaluateCoreT<3, 2>(topo, CP, p, baseCorner) : evaluateCoreT<-1, 2>(topo, CP, p, baseCorner);
+    return cubic ? evaluateDispatch<3, 1>(topo, CP, p, baseCorner) : evaluateDispatch<-1, 1>(topo, CP, p, baseCorner);
+  return cubic ? evaluateDispatch<3, 2>(topo, CP, p, baseCorner) : evaluateDispatch<-1, 2>(topo, CP, p, baseCorner);
 }
 
 SurfaceJet ManifoldSurface::evaluate(const SurfacePoint& p, int order) const {

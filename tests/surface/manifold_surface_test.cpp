@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstring>
 #include <map>
 #include <random>
 #include <tbb/parallel_for.h>
@@ -12,6 +13,7 @@
 #include "carpus/surface/error.h"
 #include "carpus/surface/manifold_surface.h"
 #include "carpus/surface/subdivision.h"
+#include "evaluation_isa.h"
 #include "surface/test_shapes.h"
 
 using namespace carpus;
@@ -475,4 +477,50 @@ TEST(ChartAtlas, TransitionMapsComposeToIdentity) {
     }
     EXPECT_GT(checked, 1000);
   }
+}
+
+// The AVX2 build of the evaluation (chosen by the CPU, manifold_surface.cpp) uses no FMA, so each sum
+// and product rounds as in the baseline build: both give the same bits for every shape, order and base
+// chart (random control points, so that no symmetry hides a difference).
+TEST(ManifoldSurface, Avx2EvaluationGivesTheBaselineBits) {
+  if (!detail::avx2EvaluationSupported()) GTEST_SKIP() << "this CPU (or build) has no AVX2 evaluation";
+  std::mt19937 rng(25);
+  std::normal_distribution<double> g(0, 0.3);
+  long compared = 0, differing = 0;
+  for (const Shape& sh : shapes()) {
+    SurfaceOptions o;
+    o.levels = 2;
+    ManifoldSurface S = ManifoldSurface::fromGenerator(poly(sh.mesh), o);
+    ControlPoints G = S.controlPoints();
+    for (Eigen::Index i = 0; i < G.rows(); ++i)
+      for (int c = 0; c < 3; ++c) G(i, c) += g(rng);
+    S.setControlPoints(G);
+    const std::vector<SurfacePoint> pts = randomPoints(S.nQuads(), 4000, 26);
+    auto jets = [&](bool avx2) {
+      EXPECT_EQ(detail::useAvx2Evaluation(avx2), avx2);
+      std::vector<SurfaceJet> out;
+      for (const SurfacePoint& p : pts)
+        for (int order = 0; order <= 2; ++order) {
+          out.push_back(S.evaluate(p, order));
+          for (int k = 0; k < 4; ++k) out.push_back(S.evaluateInChart(p, k, order));
+        }
+      return out;
+    };
+    const std::vector<SurfaceJet> base = jets(false), wide = jets(true);
+    ASSERT_EQ(base.size(), wide.size());
+    for (std::size_t i = 0; i < base.size(); ++i) {
+      const SurfaceJet &a = base[i], &b = wide[i];
+      const Eigen::Vector3d* va[6] = {&a.position, &a.du, &a.dv, &a.duu, &a.duv, &a.dvv};
+      const Eigen::Vector3d* vb[6] = {&b.position, &b.du, &b.dv, &b.duu, &b.duv, &b.dvv};
+      for (int k = 0; k < 6; ++k)
+        for (int c = 0; c < 3; ++c) {
+          ++compared;
+          // Bits, not values: -0 against +0 or two NaNs would count as well.
+          differing += std::memcmp(&(*va[k])[c], &(*vb[k])[c], sizeof(double)) != 0;
+        }
+    }
+  }
+  detail::useAvx2Evaluation(true);
+  EXPECT_GT(compared, 1000000);
+  EXPECT_EQ(differing, 0) << "of " << compared << " coordinates";
 }
