@@ -61,30 +61,9 @@ double BlendFunction::slowValue(double x) const {
   return 1.0 / (1.0 + std::exp(g));
 }
 
-double BlendFunction::evaluate(double r, double* d1, double* d2) const {
-  if (d1) *d1 = 0;
-  if (d2) *d2 = 0;
-  if (r <= r0_) return 1.0;
-  if (r >= r1_) return 0.0;
-  if (!d1 && !d2) return value(r);
+double BlendFunction::evaluateSmooth(double r, double* d1, double* d2) const {
   const double width = r1_ - r0_;
   const double x = (r - r0_) / width;
-  if (k_ != kSmoothInfinity) {
-    // b = 1 - h(x); h'(x) = c x^k (1-x)^k with c = (2k+1) C(2k, k); h''(x) = c k x^(k-1) (1-x)^(k-1) (1 - 2x).
-    // c and 1 / width kept by the constructor: no division beyond x (the evaluation hot path calls
-    // this per chart).
-    const double y = 1.0 - x;
-    double xk1 = 1, yk1 = 1;  // x^(k-1), (1-x)^(k-1)
-    for (int i = 1; i < k_; ++i) {
-      xk1 *= x;
-      yk1 *= y;
-    }
-    const double c = c_;
-    const double iw = invWidth_;
-    if (d1) *d1 = -c * (xk1 * x) * (yk1 * y) * iw;
-    if (d2) *d2 = -c * k_ * (xk1 * yk1) * (1.0 - 2.0 * x) * (iw * iw);
-    return valueAt(x);  // value(r) with the x above
-  }
   // C^inf: b = 1 / (1 + exp(g)), g = 2 (1/sqrt(1-x) - 1/sqrt(x)).
   const double g = 2.0 * (1.0 / std::sqrt(1.0 - x) - 1.0 / std::sqrt(x));
   if (g > 700) return 0.0;

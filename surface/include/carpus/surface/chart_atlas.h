@@ -37,7 +37,29 @@ class BlendFunction {
   double r0() const { return r0_; }
   double r1() const { return r1_; }
   /// b(r), and b'(r), b''(r) when the pointers are non-null.
-  double evaluate(double r, double* d1 = nullptr, double* d2 = nullptr) const;
+  double evaluate(double r, double* d1 = nullptr, double* d2 = nullptr) const {
+    // Inline (the evaluation calls it per chart); the C^inf blend out of line.
+    if (d1) *d1 = 0;
+    if (d2) *d2 = 0;
+    if (r <= r0_) return 1.0;
+    if (r >= r1_) return 0.0;
+    if (!d1 && !d2) return value(r);
+    if (k_ == kSmoothInfinity) return evaluateSmooth(r, d1, d2);
+    // b = 1 - h(x); h'(x) = c x^k (1-x)^k with c = (2k+1) C(2k, k); h''(x) = c k x^(k-1) (1-x)^(k-1) (1 - 2x).
+    // c and 1 / width kept by the constructor: no division beyond x.
+    const double x = (r - r0_) / (r1_ - r0_);
+    const double y = 1.0 - x;
+    double xk1 = 1, yk1 = 1;  // x^(k-1), (1-x)^(k-1)
+    for (int i = 1; i < k_; ++i) {
+      xk1 *= x;
+      yk1 *= y;
+    }
+    const double c = c_;
+    const double iw = invWidth_;
+    if (d1) *d1 = -c * (xk1 * x) * (yk1 * y) * iw;
+    if (d2) *d2 = -c * k_ * (xk1 * yk1) * (1.0 - 2.0 * x) * (iw * iw);
+    return valueAt(x);  // value(r) with the x above
+  }
   /// b(r) only.
   double value(double r) const {
     if (r <= r0_) return 1.0;
@@ -53,6 +75,7 @@ class BlendFunction {
   std::vector<double> smoothstep_;  ///< C(k + j, j), j = 0..k (finite k)
   std::vector<double> horner_;      ///< monomial coefficients of h_k(x) for k <= 6
   double slowValue(double x) const;
+  double evaluateSmooth(double r, double* d1, double* d2) const;  ///< evaluate() of the C^inf blend, r0 < r < r1
   /// b at x = (r - r0) / (r1 - r0) in (0, 1), for value() and evaluate().
   double valueAt(double x) const {
     // h_k in monomial form, evaluated at the nearer end: b = 1 - h(x) = h(1 - x) (symmetry), so the
