@@ -644,7 +644,7 @@ template <int P, int ORDER>
 // The evaluation built twice: for the baseline ISA, and on x86-64 for AVX2 (without FMA, which is a
 // separate extension: every sum and product is rounded exactly as in the baseline build, so the two
 // give the same bits, `ManifoldSurface.Avx2EvaluationGivesTheBaselineBits`), chosen once per process
-// by the CPU. The wider registers take 10% off a second-order evaluation (docs/benchmarks.md,
+// by the CPU. The wider registers take 8% off a second-order evaluation (docs/benchmarks.md,
 // twenty-fifth session).
 template <int P, int ORDER>
 [[gnu::noinline]] static SurfaceJet evaluateBaseline(const SurfaceTopology& topo, const ControlPoints& CP,
@@ -662,9 +662,16 @@ template <int P, int ORDER>
 #endif
 
 namespace {
+#if CARPUS_AVX2_DISPATCH
+bool cpuHasAvx2() {
+  __builtin_cpu_init();  // needed where this runs before the static constructors (GCC's manual)
+  return __builtin_cpu_supports("avx2") != 0;
+}
+#endif
+
 std::atomic<bool>& avx2Flag() {
 #if CARPUS_AVX2_DISPATCH
-  static std::atomic<bool> flag{__builtin_cpu_supports("avx2") != 0};
+  static std::atomic<bool> flag{cpuHasAvx2()};
 #else
   static std::atomic<bool> flag{false};
 #endif
@@ -674,7 +681,7 @@ std::atomic<bool>& avx2Flag() {
 
 bool detail::avx2EvaluationSupported() {
 #if CARPUS_AVX2_DISPATCH
-  return __builtin_cpu_supports("avx2") != 0;
+  return cpuHasAvx2();
 #else
   return false;
 #endif
