@@ -481,16 +481,25 @@ TEST(ChartAtlas, TransitionMapsComposeToIdentity) {
 
 // The AVX2 build of the evaluation (chosen by the CPU, manifold_surface.cpp) uses no FMA, so each sum
 // and product rounds as in the baseline build: both give the same bits for every shape, order and base
-// chart (random control points, so that no symmetry hides a difference).
+// chart, for cubic and general-degree patches and the C^inf blend (random control points, so that no
+// symmetry hides a difference).
 TEST(ManifoldSurface, Avx2EvaluationGivesTheBaselineBits) {
   if (!detail::avx2EvaluationSupported()) GTEST_SKIP() << "this CPU (or build) has no AVX2 evaluation";
   std::mt19937 rng(25);
   std::normal_distribution<double> g(0, 0.3);
   long compared = 0, differing = 0;
-  for (const Shape& sh : shapes()) {
-    SurfaceOptions o;
+  // Every shape with the defaults (C^2, cubic patches), and the genus-1 one as C^3 (quartic patches:
+  // the evaluation's general-degree path) and C^inf (the smooth blend).
+  std::vector<std::pair<PolygonMesh, SurfaceOptions>> cases;
+  for (const Shape& sh : shapes()) cases.push_back({sh.mesh, SurfaceOptions{}});
+  SurfaceOptions c3, cinf;
+  c3.k = 3;
+  cinf.k = kSmoothInfinity;
+  cases.push_back({genus1Mesh(), c3});
+  cases.push_back({genus1Mesh(), cinf});
+  for (auto& [mesh, o] : cases) {
     o.levels = 2;
-    ManifoldSurface S = ManifoldSurface::fromGenerator(poly(sh.mesh), o);
+    ManifoldSurface S = ManifoldSurface::fromGenerator(poly(mesh), o);
     ControlPoints G = S.controlPoints();
     for (Eigen::Index i = 0; i < G.rows(); ++i)
       for (int c = 0; c < 3; ++c) G(i, c) += g(rng);
