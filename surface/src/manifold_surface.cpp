@@ -661,31 +661,21 @@ template <int P, int ORDER>
 }
 #endif
 
-namespace {
-#if CARPUS_AVX2_DISPATCH
-bool cpuHasAvx2() {
-  __builtin_cpu_init();  // needed where this runs before the static constructors (GCC's manual)
-  return __builtin_cpu_supports("avx2") != 0;
-}
-#endif
-
-std::atomic<bool>& avx2Flag() {
-#if CARPUS_AVX2_DISPATCH
-  static std::atomic<bool> flag{cpuHasAvx2()};
-#else
-  static std::atomic<bool> flag{false};
-#endif
-  return flag;
-}
-}  // namespace
-
 bool detail::avx2EvaluationSupported() {
 #if CARPUS_AVX2_DISPATCH
-  return cpuHasAvx2();
+  __builtin_cpu_init();  // needed where this runs before the static constructors (GCC's manual)
+  return __builtin_cpu_supports("avx2") != 0;
 #else
   return false;
 #endif
 }
+
+namespace {
+std::atomic<bool>& avx2Flag() {
+  static std::atomic<bool> flag{detail::avx2EvaluationSupported()};
+  return flag;
+}
+}  // namespace
 
 bool detail::useAvx2Evaluation(bool on) {
   const bool used = on && avx2EvaluationSupported();
