@@ -16,6 +16,7 @@ struct FitArgs {
   std::string points, generator, output, report, scheme = "robust", k = "2";
   int levels = 3, refinement = 1, threads = 0, maxIterations = fit::FitOptions{}.maxIterations;
   double boundaryWeight = fit::FitOptions{}.boundaryWeight;
+  double grossOutlierFactor = fit::FitOptions{}.grossOutlierFactor;
   bool quiet = false, dense = false, shapePrior = false;
   bool refinementGiven = false;
   int level3Iterations = -1;  // -1: the preset's (0 by default, 1 with --dense)
@@ -54,8 +55,15 @@ int runFit(const FitArgs& a) {
   o.maxIterations = a.maxIterations;
   if (a.level3Iterations >= 0) o.level3Iterations = a.level3Iterations;
   o.shapePrior = a.shapePrior;
+  o.grossOutlierFactor = a.grossOutlierFactor;
   if (!a.quiet) o.progress = [](const std::string& line) { std::cerr << "carpus fit: " << line << std::endl; };
-  const fit::FitResult r = fitSurface(X, G, o);
+  const fit::FitResult r = [&] {
+    try {
+      return fitSurface(X, G, o);
+    } catch (const InvalidInput& e) {  // name the file: the fit's messages name only rows and options
+      throw InvalidInput(a.points + ": " + e.what());
+    }
+  }();
   if (r.status == Status::NumericalIssue) throw InvalidInput(a.points + ": fit failed: " + r.message);
   nlohmann::json j;
   j["points"] = a.points;
@@ -73,6 +81,8 @@ int runFit(const FitArgs& a) {
   j["data_boundary_points"] = dataBoundaryPoints;
   j["uncovered_fraction"] = r.uncoveredFraction;
   j["uncovered_distance_mm"] = r.uncoveredDistanceMm;
+  j["gross_outliers"] = r.grossOutliers.size();
+  j["gross_outlier_points"] = r.grossOutliers;
   j["warnings"] = r.warnings;
   for (const std::string& w : r.warnings) std::cerr << "carpus fit: warning: " << a.points << ": " << w << std::endl;
   writeSurface(a.output, r.surface);
@@ -114,6 +124,12 @@ CommandRunner setupFit(CLI::App& app) {
                  "Level 3 takes this many iterations at most and then ends as converged; 0 = until the RMS change "
                  "is small (default 0; 1 with --dense)")
       ->check(CLI::Range(0, 1000));
+  app.add_option("--gross-outlier-factor", a->grossOutlierFactor,
+                 "Points farther from the aligned generator than this many times the median distance (and than "
+                 "half the cloud's median radius) are left out of the fit as gross outliers, if at most 10% of the "
+                 "points; 0 = fit every point")
+      ->check(CLI::Range(0.0, 1e6))
+      ->capture_default_str();
   app.add_option("--max-iterations", a->maxIterations, "Iterations per level at most")
       ->check(CLI::Range(1, 1000))
       ->capture_default_str();

@@ -822,6 +822,34 @@ struct Similarity {
 };
 
 // Principal axes of a point set (columns sorted by decreasing variance), centroid, variance sum.
+// The cloud's core: its coordinate-wise median and the median distance of the points from it (robust
+// against a minority of stray points, however far).
+struct CloudCore {
+  Eigen::Vector3d centre;
+  double medianRadius = 0;
+};
+
+CloudCore cloudCore(const Eigen::MatrixX3d& D) {
+  CloudCore c;
+  for (int k = 0; k < 3; ++k) c.centre[k] = median(std::vector<double>(D.col(k).data(), D.col(k).data() + D.rows()));
+  std::vector<double> r(static_cast<std::size_t>(D.rows()));
+  for (Eigen::Index i = 0; i < D.rows(); ++i) r[static_cast<std::size_t>(i)] = (D.row(i).transpose() - c.centre).norm();
+  c.medianRadius = medianInPlace(r);
+  return c;
+}
+
+// Points farther than this many median radii from the cloud's median are no part of a bone's shape
+// (a bone's farthest points lie within ~3 of them): the alignment's principal axes leave them out.
+constexpr double kCoreRadii = 10;
+
+// Weight 1 for the points of D within kCoreRadii median radii of its median (its core c), 0 beyond.
+Eigen::VectorXd coreWeights(const Eigen::MatrixX3d& D, const CloudCore& c) {
+  Eigen::VectorXd w(D.rows());
+  for (Eigen::Index i = 0; i < D.rows(); ++i)
+    w[i] = (D.row(i).transpose() - c.centre).norm() <= kCoreRadii * c.medianRadius ? 1.0 : 0.0;
+  return w;
+}
+
 void principalAxes(const Eigen::MatrixX3d& X, const Eigen::VectorXd& weights, Eigen::Vector3d& c, Eigen::Matrix3d& U,
                    double& var) {
   const double W = weights.sum();
@@ -839,7 +867,9 @@ void principalAxes(const Eigen::MatrixX3d& X, const Eigen::VectorXd& weights, Ei
 // `all`: the global projection of D onto sim(S), from the alignment's own index of S (a similarity
 // keeps closest points: the feet of sim^-1(D) on S, distances times s, normals turned by R), so that
 // the aligned surface needs no index of its own.
-Similarity align(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const FitOptions& o, Projection& all) {
+// `core`: the data's core (cloudCore), whose far points the principal axes leave out.
+Similarity align(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const CloudCore& core, const FitOptions& o,
+                 Projection& all) {
   SurfaceQueryOptions qo;
   qo.resolution = kFitIndexResolution;
   qo.rayIndex = false;  // closest points only
@@ -856,7 +886,9 @@ Similarity align(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const FitO
   Eigen::Matrix3d Ug, Ud;
   double vg, vd;
   principalAxes(T.mesh.vertices, area, cg, Ug, vg);
-  principalAxes(D, Eigen::VectorXd::Ones(D.rows()), cd, Ud, vd);
+  // The data's axes and spread without the points beyond kCoreRadii median radii of the cloud's median
+  // (a stray point a metre away would otherwise set both; all weights are 1 on a bone's own points).
+  principalAxes(D, o.grossOutlierFactor > 0 ? coreWeights(D, core) : Eigen::VectorXd::Ones(D.rows()), cd, Ud, vd);
   const double s0 = std::sqrt(vd / vg);
   const int n = static_cast<int>(D.rows());
   // Subsample for the multi-start.
@@ -1212,11 +1244,17 @@ LevelReport distanceStatistics(const Eigen::VectorXd& d) {
   return r;
 }
 
-FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, const FitOptions& o) {
+FitResult fitSurface(const Eigen::MatrixX3d& Dall, const Polyhedron& generator, const FitOptions& o) {
   const auto t0 = Clock::now();
-  if (D.rows() < 20) CARPUS_THROW_INPUT("fit: ", D.rows(), " data points; a fit needs at least 20");
-  for (Eigen::Index i = 0; i < D.rows(); ++i)
-    if (!D.row(i).allFinite()) CARPUS_THROW_INPUT("fit: data point ", i, " has a non-finite coordinate");
+  if (Dall.rows() < 20) CARPUS_THROW_INPUT("fit: ", Dall.rows(), " data points; a fit needs at least 20");
+  for (Eigen::Index i = 0; i < Dall.rows(); ++i) {
+    if (!Dall.row(i).allFinite()) CARPUS_THROW_INPUT("fit: data point ", i, " has a non-finite coordinate");
+    if (Dall.row(i).cwiseAbs().maxCoeff() > kMaxQueryCoordinate)
+      CARPUS_THROW_INPUT("fit: data point ", i, " has a coordinate of magnitude ", Dall.row(i).cwiseAbs().maxCoeff(),
+                         " mm, beyond 1e150 mm (its squared distances would overflow)");
+  }
+  if (!(o.grossOutlierFactor >= 0) || !std::isfinite(o.grossOutlierFactor))
+    CARPUS_THROW_INPUT("fit: grossOutlierFactor must be a finite factor >= 0, got ", o.grossOutlierFactor);
   if (o.levels < 1 || o.levels > 3) CARPUS_THROW_INPUT("fit: levels must be 1, 2 or 3, got ", o.levels);
   if (o.maxIterations < 1) CARPUS_THROW_INPUT("fit: maxIterations must be >= 1");
   if (o.level3Iterations < 0) CARPUS_THROW_INPUT("fit: level3Iterations must be >= 0, got ", o.level3Iterations);
@@ -1237,8 +1275,8 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
   if (!(o.boundaryWeight >= 0) || !std::isfinite(o.boundaryWeight))
     CARPUS_THROW_INPUT("fit: boundaryWeight must be a finite weight >= 0, got ", o.boundaryWeight);
   if (o.coherenceMinPoints < 1) CARPUS_THROW_INPUT("fit: coherenceMinPoints must be >= 1, got ", o.coherenceMinPoints);
-  const double extent = (D.colwise().maxCoeff() - D.colwise().minCoeff()).norm();
-  if (!(extent > 0)) CARPUS_THROW_INPUT("fit: all data points coincide");
+  const double extentAll = (Dall.colwise().maxCoeff() - Dall.colwise().minCoeff()).norm();
+  if (!(extentAll > 0)) CARPUS_THROW_INPUT("fit: all data points coincide");
 
   FitResult res{ManifoldSurface::fromGenerator(generator, o.surface), Status::Success, {}, {}, {}, {}, {}, 0, 0, {}, 0};
   ManifoldSurface& S = res.surface;
@@ -1263,13 +1301,57 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
   // instead of projecting again (the same S and D: the same result).
   Projection P;
   bool globalOnD = false;
+  const CloudCore core = o.grossOutlierFactor > 0 ? cloudCore(Dall) : CloudCore{};
   if (o.align) {
     const auto ta = Clock::now();
-    const Similarity sim = align(S, D, o, P);
+    const Similarity sim = align(S, Dall, core, o, P);
     S.setGeneratorPositions(sim.apply(S.generatorPositions()));
     globalOnD = true;
     report(0, o.alignIterations, secondsSince(ta), P);
   }
+
+  // Gross outliers (FitOptions::grossOutlierFactor): points farther from the aligned generator than
+  // both the factor times the median distance and half the cloud's median radius. The levels fit the
+  // other points (D); `final` and the per-point results cover every point.
+  Eigen::MatrixX3d Dkept;
+  std::vector<int> keptRows;
+  if (o.grossOutlierFactor > 0) {
+    if (!globalOnD) P = project(S, Dall, nullptr, o.threads);
+    const double medianDistance = median(std::vector<double>(P.distance.data(), P.distance.data() + P.distance.size()));
+    const double radius = core.medianRadius;
+    const double limit = std::max(o.grossOutlierFactor * medianDistance, 0.5 * radius);
+    std::vector<int> gross;
+    for (Eigen::Index i = 0; i < Dall.rows(); ++i) {
+      if (P.distance[i] > limit)
+        gross.push_back(static_cast<int>(i));
+      else
+        keptRows.push_back(static_cast<int>(i));
+    }
+    std::ostringstream os;
+    os.precision(3);
+    if (!gross.empty() && gross.size() * 10 <= static_cast<std::size_t>(Dall.rows()) && keptRows.size() >= 20) {
+      int farthest = gross.front();
+      for (int i : gross)
+        if (P.distance[i] > P.distance[farthest]) farthest = i;
+      os << gross.size() << " of " << Dall.rows() << " points lie farther than " << limit
+         << " mm from the aligned generator (" << o.grossOutlierFactor << " x the median distance " << medianDistance
+         << " mm, at least half the cloud's median radius " << radius
+         << " mm) and were left out of the fit as gross outliers (the farthest: point " << farthest << ", "
+         << P.distance[farthest] << " mm); `final` still counts them";
+      res.warnings.push_back(os.str());
+      res.grossOutliers = std::move(gross);
+      Dkept = rowsOf(Dall, keptRows);
+      P = restrictRows(P, keptRows);
+    } else if (!gross.empty()) {
+      os << gross.size() << " of " << Dall.rows() << " points lie farther than " << limit
+         << " mm from the aligned generator: too many to be gross outliers (at most 10%), so all are fitted;"
+            " the generator may not match the data";
+      res.warnings.push_back(os.str());
+    }
+    globalOnD = globalOnD || Dkept.rows() > 0;
+  }
+  const Eigen::MatrixX3d& D = Dkept.rows() > 0 ? Dkept : Dall;
+  const double extent = (D.colwise().maxCoeff() - D.colwise().minCoeff()).norm();
 
   // The centroid constraints' target (robust scheme, FitOptions::shapePrior): the umbrella vectors of
   // the aligned generator's own surface, not zero.
@@ -1542,10 +1624,25 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
                     " iterations before the RMS change fell below the tolerance";
     }
   }
-  res.final = distanceStatistics(P.distance);
+  if (Dkept.rows() > 0) {
+    // The gross outliers' own distances to the final surface, with the fitted points' in data order.
+    const Projection G = project(S, rowsOf(Dall, res.grossOutliers), nullptr, o.threads);
+    res.distances.resize(Dall.rows());
+    res.feet.resize(static_cast<std::size_t>(Dall.rows()));
+    for (std::size_t k = 0; k < keptRows.size(); ++k) {
+      res.distances[keptRows[k]] = P.distance[static_cast<Eigen::Index>(k)];
+      res.feet[static_cast<std::size_t>(keptRows[k])] = P.feet[k];
+    }
+    for (std::size_t k = 0; k < res.grossOutliers.size(); ++k) {
+      res.distances[res.grossOutliers[k]] = G.distance[static_cast<Eigen::Index>(k)];
+      res.feet[static_cast<std::size_t>(res.grossOutliers[k])] = G.feet[k];
+    }
+  } else {
+    res.distances = P.distance;
+    res.feet = P.feet;
+  }
+  res.final = distanceStatistics(res.distances);
   res.final.level = o.levels;
-  res.distances = P.distance;
-  res.feet = P.feet;
   if (S.controlPoints().allFinite()) {
     // 8% of the diagonal: more than the half-width of a cap parallel to CT slices 1 mm apart (the
     // phantom torus's flat top, 9% of its surface, lies within 5% of the diagonal but not within 8%).
@@ -1562,6 +1659,12 @@ FitResult fitSurface(const Eigen::MatrixX3d& D, const Polyhedron& generator, con
     }
   }
   res.seconds = secondsSince(t0);
+  // The final report's iterations and seconds: the fitted levels' together, and the whole fit's.
+  res.final.iterations = 0;
+  for (const LevelReport& l : res.levels)
+    if (l.level > 0) res.final.iterations += l.iterations;
+  res.final.seconds = res.seconds;
+  if (!res.levels.empty() && res.levels.back().level == 3) res.final.patchesFitted = res.levels.back().patchesFitted;
   if (!S.controlPoints().allFinite()) {
     res.status = Status::NumericalIssue;
     res.message = "the fitted control points are not finite";

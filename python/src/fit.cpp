@@ -69,7 +69,7 @@ py::dict resultDict(const FitResult& r) {
   return py::dict("status"_a = std::string(toString(r.status)), "message"_a = r.message, "levels"_a = levels,
                   "final"_a = levelDict(r.final), "seconds"_a = r.seconds, "count"_a = r.distances.size(),
                   "uncovered_fraction"_a = r.uncoveredFraction, "uncovered_distance_mm"_a = r.uncoveredDistanceMm,
-                  "warnings"_a = r.warnings);
+                  "warnings"_a = r.warnings, "gross_outliers"_a = r.grossOutliers);
 }
 
 py::dict landmarksDict(const std::vector<PhantomLandmark>& landmarks) {
@@ -121,14 +121,16 @@ void bindFit(py::module_& m) {
       .def_readonly("uncovered_fraction", &FitResult::uncoveredFraction,
                     "Fraction of the surface's area farther than uncovered_distance_mm from every data point.")
       .def_readonly("uncovered_distance_mm", &FitResult::uncoveredDistanceMm,
-                    "8% of the data's bounding-box diagonal, mm.")
+                    "8% of the bounding-box diagonal of the fitted data (without gross outliers), mm.")
       .def_readonly("warnings", &FitResult::warnings,
                     "List of str: e.g. more than 2% of the surface far from the data (missing data, or a "
                     "generator of the wrong topology).")
       .def_readonly("seconds", &FitResult::seconds, "Wall time of the fit, s.")
+      .def_readonly("gross_outliers", &FitResult::grossOutliers,
+                    "List of int: rows left out of the levels as gross outliers (gross_outlier_factor), ascending.")
       .def("as_dict", &resultDict,
            "Summary as a dict: status (str), message, levels (list of dicts), final (dict), seconds, count, "
-           "uncovered_fraction, uncovered_distance_mm, warnings "
+           "uncovered_fraction, uncovered_distance_mm, warnings, gross_outliers "
            "(the layout of `carpus fit --report`).")
       .def("__repr__", [](const FitResult& r) {
         return detail::concat("carpus.fit.FitResult(status=", toString(r.status), ", rms_mm=", r.final.rmsMm,
@@ -139,7 +141,8 @@ void bindFit(py::module_& m) {
       "fit_surface",
       [](const py::object& points, const py::object& generator, int levels, const std::string& scheme,
          const py::object& k, int threads, int refinement, bool align, int maxIterations, double tolerance,
-         double boundaryWeight, const py::object& dataBoundary, bool shapePrior, int level3Iterations) {
+         double boundaryWeight, const py::object& dataBoundary, bool shapePrior, int level3Iterations,
+         double grossOutlierFactor) {
         const Eigen::MatrixX3d X = pointsArg(points, "points");
         const Polyhedron G = generatorArg(generator);
         FitOptions o;
@@ -154,6 +157,7 @@ void bindFit(py::module_& m) {
         o.boundaryWeight = boundaryWeight;
         o.shapePrior = shapePrior;
         o.level3Iterations = level3Iterations;
+        o.grossOutlierFactor = grossOutlierFactor;
         if (!dataBoundary.is_none()) o.dataBoundary = pointsArg(dataBoundary, "data_boundary");
         py::gil_scoped_release release;
         return fitSurface(X, G, o);
@@ -162,9 +166,10 @@ void bindFit(py::module_& m) {
       py::arg("k") = 2, py::arg("threads") = 0, py::kw_only(), py::arg("refinement") = 1, py::arg("align") = true,
       py::arg("max_iterations") = 15, py::arg("tolerance") = 5e-3, py::arg("boundary_weight") = 0.01,
       py::arg("data_boundary") = py::none(), py::arg("shape_prior") = false, py::arg("level3_iterations") = 0,
+      py::arg("gross_outlier_factor") = FitOptions{}.grossOutlierFactor,
       "fit_surface(points, generator, levels=3, scheme='robust', k=2, threads=0, *, refinement=1, align=True,\n"
       "            max_iterations=15, tolerance=5e-3, boundary_weight=0.01, data_boundary=None,\n"
-      "            shape_prior=False, level3_iterations=0) -> FitResult\n\n"
+      "            shape_prior=False, level3_iterations=0, gross_outlier_factor=20) -> FitResult\n\n"
       "Hierarchical fit of the manifold surface of `generator` (a Polyhedron, a Mesh or a mesh file) to "
       "`points` ((n, 3) mm, n >= 20): principal-axes + similarity-ICP alignment (align), then level 1 "
       "(generator vertices), 2 (manifold vertices), 3 (patch control points), each iterating closest-point "
@@ -175,7 +180,9 @@ void bindFit(py::module_& m) {
       "data (0 = off), or to data_boundary ((m, 3) mm: the data's own open boundary, e.g. "
       "the points of Mesh.boundary_vertices() of a cut mesh), which also guides the alignment. shape_prior: keep the generator's curvature where data are missing "
       "(robust scheme). level3_iterations > 0: level 3 takes at most that many iterations and then ends as "
-      "converged. Raises InvalidInput for bad input (too few points, a non-finite row, bad options); numerical "
+      "converged. gross_outlier_factor: points farther from the aligned generator than this many times the median "
+      "distance and than half the cloud's median radius are left out of the levels (at most 10% of the points; "
+      "FitResult.gross_outliers lists them, final still counts them; 0 = off). Raises InvalidInput for bad input (too few points, a non-finite row, bad options); numerical "
       "trouble comes back as FitResult.status. Releases the GIL (docs/fit.md).");
   m.def(
       "distance_statistics", [](const py::object& d) {

@@ -139,6 +139,30 @@ def test_level3_iterations_caps_level_3(lunate):
         fit.fit_surface(P, G, level3_iterations=-1)
 
 
+def test_gross_outliers_are_left_out(lunate):
+    """A stray point a metre off the bone is left out of the levels (gross_outliers) but counted in final;
+    gross_outlier_factor=0 fits every point; a coordinate beyond 1e150 mm is an error naming the row."""
+    G = fit.phantom_generator(lunate)
+    P = fit.sample_ct(lunate, spacing_mm=0.5, noise_mm=0.02, seed=3)
+    n = P.shape[0]
+    D = np.vstack([P, [[1000.0, 0.0, 0.0]]])
+    r = fit.fit_surface(D, G, levels=2)
+    assert r.gross_outliers == [n]
+    assert r.as_dict()["gross_outliers"] == [n]
+    assert any("gross outliers" in w for w in r.warnings)
+    assert r.distances.shape == (n + 1,) and r.distances[n] > 980
+    assert r.final.max_mm == pytest.approx(r.distances.max())
+    assert r.final.iterations == sum(l.iterations for l in r.levels[1:])
+    clean = fit.fit_surface(P, G, levels=2)
+    assert r.distances[:n].mean() < 1.2 * clean.distances.mean()
+    assert fit.fit_surface(D, G, levels=1, gross_outlier_factor=0).gross_outliers == []
+    with pytest.raises(carpus.InvalidInput, match=r"^fit: grossOutlierFactor must be a finite factor >= 0, got -2$"):
+        fit.fit_surface(P, G, gross_outlier_factor=-2)
+    D[n, 0] = 1e155
+    with pytest.raises(carpus.InvalidInput, match=rf"^fit: data point {n} has a coordinate of magnitude 1e\+155 mm, beyond 1e150 mm"):
+        fit.fit_surface(D, G)
+
+
 def test_errors_carry_the_cpp_message(lunate, lunate_fit):
     with pytest.raises(carpus.InvalidInput, match=r"unknown phantom shape 'femur'; known shapes: scaphoid, lunate"):
         fit.make_shape("femur")

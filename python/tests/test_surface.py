@@ -333,8 +333,11 @@ def test_nan_queries_raise(cube_query):
     X[3, 1] = math.inf
     with pytest.raises(carpus.InvalidInput, match="query point 3 has a non-finite coordinate"):
         cube_query.closest_points(X)
-    with pytest.raises(carpus.InvalidInput, match="non-finite"):
+    with pytest.raises(carpus.InvalidInput, match=r"ray cast: origin \(nan, 0, 0\) has a non-finite coordinate"):
         cube_query.intersect([math.nan, 0, 0], [1, 0, 0])
+    X[3, 1] = -1e160  # finite, but its squared distance would overflow
+    with pytest.raises(carpus.InvalidInput, match=r"query point 3 \(0, -1e\+160, 0\) has a coordinate beyond 1e150 mm"):
+        cube_query.closest_points(X)
 
 
 def test_bad_arguments_raise_invalid_input(cube_surface, cube_query):

@@ -990,6 +990,9 @@ void checkFinite(const Eigen::Vector3d& x, Eigen::Index row) {
   if (!x.allFinite())
     CARPUS_THROW_INPUT("closest point: query point ", row, " has a non-finite coordinate (", x[0], ", ", x[1],
                        ", ", x[2], ")");
+  if (x.cwiseAbs().maxCoeff() > kMaxQueryCoordinate)
+    CARPUS_THROW_INPUT("closest point: query point ", row, " (", x[0], ", ", x[1], ", ", x[2],
+                       ") has a coordinate beyond 1e150 mm, where squared distances overflow");
 }
 
 // A batch with one seed per row: the counts agree and every row is finite (named otherwise).
@@ -1294,8 +1297,13 @@ double SurfaceQuery::tessellationDistance(const Eigen::Vector3d& x, int* triangl
 
 RayHit SurfaceQuery::intersect(const Eigen::Vector3d& origin, const Eigen::Vector3d& direction, double tMin,
                                double tMax) const {
-  checkFinite(origin, 0);
-  checkFinite(direction, 1);
+  if (!origin.allFinite())
+    CARPUS_THROW_INPUT("ray cast: origin (", origin[0], ", ", origin[1], ", ", origin[2], ") has a non-finite coordinate");
+  if (origin.cwiseAbs().maxCoeff() > kMaxQueryCoordinate)
+    CARPUS_THROW_INPUT("ray cast: origin (", origin[0], ", ", origin[1], ", ", origin[2], ") has a coordinate beyond 1e150 mm, where squared distances overflow");
+  if (!direction.allFinite())
+    CARPUS_THROW_INPUT("ray cast: direction (", direction[0], ", ", direction[1], ", ", direction[2],
+                       ") has a non-finite coordinate");
   requireIndex(impl_->indexed);
   requireRayIndex(impl_->scene);
   const double dn = direction.norm();

@@ -98,8 +98,8 @@ TEST_F(BadCliInput, ValuesTheLibraryRejectsAreInputErrors) {
 TEST_F(BadCliInput, BadInputFilesExitWith1AndWriteNothing) {
   expectFailure("surface nan.obj -o o.surface", 1, "nan.obj: line 2: vertex 1 has a non-finite coordinate");
   expectFailure("surface empty.obj -o o.surface", 1, "empty.obj: has no vertices");
-  expectFailure("fit empty.xyz -g cube.obj -o f.surface", 1, "fit: 0 data points; a fit needs at least 20");
-  expectFailure("fit one.xyz -g cube.obj -o f.surface", 1, "fit: 1 data points; a fit needs at least 20");
+  expectFailure("fit empty.xyz -g cube.obj -o f.surface", 1, "empty.xyz: fit: 0 data points; a fit needs at least 20");
+  expectFailure("fit one.xyz -g cube.obj -o f.surface", 1, "one.xyz: fit: 1 data points; a fit needs at least 20");
   expectFailure("fit nan.xyz -g cube.obj -o f.surface", 1, "nan.xyz: line 2: point 1 has a non-finite coordinate");
   expectFailure("distance cube.surface nan.xyz -o d.csv", 1, "nan.xyz: line 2: point 1 has a non-finite coordinate");
   expectFailure("register cube.surface nan.xyz -o r.json", 1, "nan.xyz: line 2: point 1 has a non-finite coordinate");

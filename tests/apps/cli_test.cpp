@@ -466,6 +466,46 @@ TEST_F(CliTest, FitDensePresetAndRefinementOverride) {
             4 * carpusJson("inspect base.surface")["charts"].get<int>() - 6);  // one more Catmull-Clark step
 }
 
+// Gross outliers: a stray point a metre off the bone is left out of the fit (named in the JSON and a
+// warning) but counted in `final`; a coordinate beyond 1e150 mm is bad input naming the file.
+TEST_F(CliTest, FitLeavesGrossOutliersOutAndRejectsHugeCoordinates) {
+  const json ph = carpusJson("phantom --shape lunate --noise-mm 0.02 --seed 4 -o ph");
+  const int n = ph["points"].get<int>();
+  writeFile("stray.xyz", readText(dir_ / "ph/points.xyz") + "1000 0 0\n");
+  const json f = carpusJson("fit stray.xyz -g ph/generator.obj -o stray.surface -q");
+  EXPECT_EQ(f["count"].get<int>(), n + 1);
+  EXPECT_EQ(f["gross_outliers"].get<int>(), 1);
+  ASSERT_EQ(f["gross_outlier_points"].size(), 1u);
+  EXPECT_EQ(f["gross_outlier_points"][0].get<int>(), n);
+  ASSERT_FALSE(f["warnings"].empty());
+  EXPECT_NE(f["warnings"][0].get<std::string>().find("gross outliers"), std::string::npos) << f["warnings"].dump();
+  EXPECT_GT(f["final"]["max_mm"].get<double>(), 980.0);  // the stray point's own distance
+  EXPECT_LT(f["levels"][3]["max_mm"].get<double>(), 1.0);  // the levels fit the bone's points
+  // The bone's points lie as close to this surface as to the fit without the stray point.
+  carpusJson("fit ph/points.xyz -g ph/generator.obj -o clean.surface -q");
+  const double clean = carpusJson("distance clean.surface ph/points.xyz")["mean_abs_mm"].get<double>();
+  EXPECT_LT(carpusJson("distance stray.surface ph/points.xyz")["mean_abs_mm"].get<double>(), 1.2 * clean);
+  // The final report's totals.
+  int iterations = 0;
+  for (std::size_t l = 1; l < f["levels"].size(); ++l) iterations += f["levels"][l]["iterations"].get<int>();
+  EXPECT_EQ(f["final"]["iterations"].get<int>(), iterations);
+  EXPECT_DOUBLE_EQ(f["final"]["seconds"].get<double>(), f["seconds"].get<double>());
+  // Off: every point is fitted.
+  const json off = carpusJson("fit stray.xyz -g ph/generator.obj -o off.surface --gross-outlier-factor 0 -q");
+  EXPECT_EQ(off["gross_outliers"].get<int>(), 0);
+  expectFailure(carpus("fit stray.xyz -g ph/generator.obj -o neg.surface --gross-outlier-factor -1 -q"), 2,
+                {"--gross-outlier-factor"});
+  EXPECT_FALSE(fs::exists(dir_ / "neg.surface"));
+  // Beyond the range where squared distances are finite.
+  writeFile("huge.xyz", readText(dir_ / "ph/points.xyz") + "1e155 0 0\n");
+  expectFailure(carpus("fit huge.xyz -g ph/generator.obj -o huge.surface -q"), 1,
+                {"huge.xyz", "data point " + std::to_string(n), "beyond 1e150 mm"});
+  EXPECT_FALSE(fs::exists(dir_ / "huge.surface"));
+  expectFailure(carpus("distance clean.surface huge.xyz -o huge.csv"), 1,
+                {"huge.xyz", "point " + std::to_string(n), "beyond 1e150 mm"});
+  EXPECT_FALSE(fs::exists(dir_ / "huge.csv"));
+}
+
 TEST_F(CliTest, ConvertBetweenFormats) {
   const std::string real = std::string(CARPUS_SHARED_DATA_DIR) + "/manske-carpal/ControlSample1_R_Lunate_Mesh.vtk";
   std::string input = kGenerators + "genus2.obj";

@@ -61,6 +61,10 @@ TEST(BadFitInput, PointSetsThatCannotBeFitted) {
   EXPECT_EQ(error(P), "fit: data point 42 has a non-finite coordinate");
   P(42, 1) = -std::numeric_limits<double>::infinity();
   EXPECT_EQ(error(P), "fit: data point 42 has a non-finite coordinate");
+  // Finite, but beyond the range where squared distances are finite: named, not fitted as an outlier.
+  P(42, 1) = -2e155;
+  EXPECT_EQ(error(P), "fit: data point 42 has a coordinate of magnitude 2e+155 mm, beyond 1e150 mm (its squared "
+                      "distances would overflow)");
   EXPECT_EQ(error(Eigen::MatrixX3d::Constant(50, 3, 4.5)), "fit: all data points coincide");
 }
 
@@ -108,6 +112,11 @@ TEST(BadFitInput, BadOptions) {
   o = FitOptions{};
   o.coherenceMinPoints = 0;
   EXPECT_EQ(error(o), "fit: coherenceMinPoints must be >= 1, got 0");
+  o = FitOptions{};
+  o.grossOutlierFactor = -1;
+  EXPECT_EQ(error(o), "fit: grossOutlierFactor must be a finite factor >= 0, got -1");
+  o.grossOutlierFactor = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_EQ(error(o), "fit: grossOutlierFactor must be a finite factor >= 0, got nan");
 }
 
 TEST(BadFitInput, DegenerateButFinitePointSetsFitOrFailCleanly) {

@@ -509,6 +509,99 @@ TEST(Fit, SpuriousInteriorPointsBarelyChangeTheError) {
   EXPECT_LT(hausB, 1.5 * hausA);
 }
 
+// Gross outliers (stray points off the bone): a point a metre away, a 1% blob 25 mm off the bone, 1%
+// scattered through a box of 80 mm are left out of the levels (FitOptions::grossOutlierFactor), so the
+// fit of the bone's own points matches the clean fit; `final` and the per-point distances still count
+// every point. Without the rule (factor 0) the metre-away point alone pulls the whole surface.
+TEST(Fit, GrossOutliersAreLeftOutOfTheFit) {
+  const PhantomCase c = makeCase("scaphoid");
+  const Eigen::Index n = c.ct.points.rows();
+  const FitResult clean = fitSurface(c.ct.points, c.generator);
+  ASSERT_TRUE(clean.grossOutliers.empty());
+  double twoClean, hausClean;
+  truthDistances(clean.surface, c.shape, &twoClean, &hausClean);
+  const Eigen::Vector3d centre = c.ct.points.colwise().mean().transpose();
+  std::mt19937 rng(11);
+  std::normal_distribution<double> g(0, 1);
+  std::uniform_real_distribution<double> u(-40, 40);
+  const int k = static_cast<int>(n / 100);
+  struct Case {
+    const char* what;
+    Eigen::MatrixX3d extra;
+  };
+  std::vector<Case> cases;
+  cases.push_back({"one point 1 m away", (centre + Eigen::Vector3d(1000, 0, 0)).transpose()});
+  Eigen::MatrixX3d blob(k, 3), box(k, 3);
+  for (int i = 0; i < k; ++i) {
+    blob.row(i) = (centre + Eigen::Vector3d(25, 5, 0) + Eigen::Vector3d(g(rng), g(rng), g(rng))).transpose();
+    box.row(i) = (centre + Eigen::Vector3d(u(rng), u(rng), u(rng))).transpose();
+  }
+  cases.push_back({"1% in a blob 25 mm off", blob});
+  cases.push_back({"1% scattered through an 80 mm box", box});
+  for (const Case& cs : cases) {
+    Eigen::MatrixX3d D(n + cs.extra.rows(), 3);
+    D << c.ct.points, cs.extra;
+    const FitResult r = fitSurface(D, c.generator);
+    double two, haus;
+    truthDistances(r.surface, c.shape, &two, &haus);
+    const SurfaceQuery Q(r.surface);
+    double farthestAdded = 0;
+    int addedFar = 0;  // added points more than 5 mm from the truth
+    for (Eigen::Index i = 0; i < cs.extra.rows(); ++i) {
+      const double d = std::abs(c.shape.signedDistanceToTruth(cs.extra.row(i).transpose()));
+      farthestAdded = std::max(farthestAdded, d);
+      addedFar += d > 5.0;
+    }
+    std::printf("%s: %zu left out (%d added points > 5 mm off the truth); two-sided %.4f -> %.4f mm, hausdorff "
+                "%.4f -> %.4f mm; final max %.1f mm\n",
+                cs.what, r.grossOutliers.size(), addedFar, twoClean, two, hausClean, haus, r.final.maxMm);
+    EXPECT_LT(two, 1.5 * twoClean) << cs.what;
+    EXPECT_LT(haus, 1.5 * hausClean) << cs.what;
+    // Every left-out row is an added point, and every added point more than 5 mm off is left out.
+    EXPECT_GE(static_cast<int>(r.grossOutliers.size()), addedFar) << cs.what;
+    for (int row : r.grossOutliers) EXPECT_GE(row, n) << cs.what;
+    ASSERT_EQ(r.distances.size(), D.rows());
+    ASSERT_EQ(r.feet.size(), static_cast<std::size_t>(D.rows()));
+    EXPECT_NEAR(r.final.maxMm, r.distances.maxCoeff(), 1e-12);
+    EXPECT_GT(r.final.maxMm, 0.9 * farthestAdded) << cs.what;  // `final` counts the outliers
+    // The per-point results are every point's own closest point on the returned surface.
+    for (Eigen::Index i : {Eigen::Index(0), n / 2, D.rows() - 1}) {
+      EXPECT_NEAR(r.distances[i], Q.closestPoint(D.row(i).transpose()).distance, 1e-9) << cs.what << " row " << i;
+      EXPECT_NEAR((r.surface.position(r.feet[static_cast<std::size_t>(i)]) - D.row(i).transpose()).norm(),
+                  r.distances[i], 1e-9) << cs.what << " row " << i;
+    }
+    ASSERT_FALSE(r.warnings.empty()) << cs.what;
+    EXPECT_THAT(r.warnings[0], HasSubstr("left out of the fit as gross outliers"));
+  }
+  // Without the rule the point a metre away pulls the surface off the bone.
+  FitOptions off;
+  off.grossOutlierFactor = 0;
+  Eigen::MatrixX3d D(n + 1, 3);
+  D << c.ct.points, cases[0].extra;
+  const FitResult pulled = fitSurface(D, c.generator, off);
+  double twoPulled, hausPulled;
+  truthDistances(pulled.surface, c.shape, &twoPulled, &hausPulled);
+  std::printf("one point 1 m away, factor 0: two-sided %.4f mm, hausdorff %.4f mm\n", twoPulled, hausPulled);
+  EXPECT_TRUE(pulled.grossOutliers.empty());
+  EXPECT_GT(hausPulled, 3 * hausClean);
+}
+
+// The final report's iterations and seconds are the fit's totals (not the zeros of a bare distance report).
+TEST(Fit, FinalReportCarriesTheFitsTotals) {
+  const PhantomCase c = makeCase("lunate");
+  const FitResult r = fitSurface(c.ct.points, c.generator);
+  ASSERT_EQ(r.levels.size(), 4u);
+  int iterations = 0;
+  for (const LevelReport& l : r.levels)
+    if (l.level > 0) iterations += l.iterations;
+  EXPECT_GT(iterations, 3);
+  EXPECT_EQ(r.final.iterations, iterations);
+  EXPECT_EQ(r.final.level, 3);
+  EXPECT_DOUBLE_EQ(r.final.seconds, r.seconds);
+  EXPECT_EQ(r.final.patchesFitted, r.levels.back().patchesFitted);
+  EXPECT_GT(r.final.patchesFitted, 0);
+}
+
 // A generator of the wrong topology is flagged through the coverage of the surface by the data: the
 // torus generator on the (genus-0) scaphoid keeps a ring through the bone, the capsule (genus 0) on the
 // torus spans its hole. Measured: 4.2% and 13.5% of the surface farther than 8% of the data's diagonal

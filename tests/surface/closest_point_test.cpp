@@ -285,6 +285,20 @@ TEST(ClosestPoint, RejectsNonFinitePointsNamingTheIndex) {
     EXPECT_THAT(e.what(), HasSubstr("query point 7 has a non-finite coordinate"));
   }
   EXPECT_THROW(Q.closestPoint(Eigen::Vector3d(0, std::numeric_limits<double>::infinity(), 0)), InvalidInput);
+  // Finite points whose squared distances would overflow: named too, instead of an infinite distance.
+  // Up to the limit the distance is finite and exact to rounding (the cube's surface lies within 1 mm of 0).
+  const ClosestPoint atLimit = Q.closestPoint(Eigen::Vector3d(kMaxQueryCoordinate, 0, 0));
+  EXPECT_EQ(atLimit.status, Status::Success);
+  EXPECT_NEAR(atLimit.distance / kMaxQueryCoordinate, 1.0, 1e-12);
+  X(7, 2) = -1e151;
+  EXPECT_THAT([&] { Q.closestPoints(X); },
+              testing::ThrowsMessage<InvalidInput>(HasSubstr("query point 7 (0, 0, -1e+151) has a coordinate beyond 1e150 mm")));
+  EXPECT_THAT([&] { Q.closestPointFrom(Eigen::Vector3d(3e200, 0, 0), SurfacePoint{0, 0.5, 0.5}); },
+              testing::ThrowsMessage<InvalidInput>(HasSubstr("beyond 1e150 mm")));
+  EXPECT_THAT([&] { Q.intersect(Eigen::Vector3d(0, 2e150, 0), Eigen::Vector3d(0, -1, 0)); },
+              testing::ThrowsMessage<InvalidInput>(HasSubstr("ray cast: origin (0, 2e+150, 0) has a coordinate beyond 1e150 mm")));
+  EXPECT_THAT([&] { Q.intersect(Eigen::Vector3d(0, 0, 0), Eigen::Vector3d(0, std::nan(""), 1)); },
+              testing::ThrowsMessage<InvalidInput>(HasSubstr("ray cast: direction (0, nan, 1) has a non-finite coordinate")));
 }
 
 TEST(ClosestPoint, RayCastRefinedOnTheSmoothSurface) {

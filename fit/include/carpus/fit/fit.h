@@ -80,6 +80,13 @@ struct FitOptions {
   /// closed generator.
   Eigen::MatrixX3d dataBoundary;
   int coherenceMinPoints = 6;      ///< robust scheme: fewer points in the block = plain residual
+  /// Gross outliers (stray points off the bone, e.g. a segmentation leak or a voxel far away): after the
+  /// alignment, points farther from the aligned generator than both this factor times the median
+  /// distance and half the cloud's median radius (from its coordinate-wise median) are left out of the
+  /// levels, when they are at most 10% of the points; a warning counts them, FitResult::grossOutliers
+  /// lists them, and `final`, `distances` and `feet` still cover every point. The alignment's principal
+  /// axes also leave out points beyond 10 median radii. 0 = off (every point fitted, as before).
+  double grossOutlierFactor = 20;
   int threads = 0;                 ///< 0 = all cores
   std::function<void(const std::string&)> progress;  ///< one line per level (may be empty)
 };
@@ -93,12 +100,12 @@ FitOptions denseScanOptions();
 
 /// Distances from the data points to the surface at the end of a level (mm).
 struct LevelReport {
-  int level = 0;         ///< 0 = alignment, 1..3, or the final report
-  int iterations = 0;
-  double seconds = 0;
+  int level = 0;         ///< 0 = alignment, 1..3, or the final report (the last level)
+  int iterations = 0;    ///< the level's; the final report: the fitted levels' together (not the alignment's)
+  double seconds = 0;    ///< the level's; the final report: the whole fit's (FitResult::seconds)
   double meanMm = 0, rmsMm = 0, p95Mm = 0, maxMm = 0;
   double ci95Mm = 0;     ///< half-width of the 95% confidence interval of the mean
-  int patchesFitted = 0; ///< level 3: patches with enough data
+  int patchesFitted = 0; ///< level 3 (and the final report after it): patches with enough data
 };
 
 struct FitResult {
@@ -110,13 +117,14 @@ struct FitResult {
   Eigen::VectorXd distances;         ///< unsigned data-to-surface distance per point (mm)
   std::vector<SurfacePoint> feet;    ///< foot point per data point
   /// Surface-to-data coverage: the fraction of the fitted surface's area farther than
-  /// `uncoveredDistanceMm` (8% of the data's bounding-box diagonal) from every data point. More than 1%
+  /// `uncoveredDistanceMm` (8% of the bounding-box diagonal of the fitted data, without gross outliers) from every data point. More than 1%
   /// adds a warning: data are missing there, or the generator has the wrong topology (a genus-1
   /// generator on a genus-0 bone keeps a ring through the bone; a genus-0 one on a ring spans its hole).
   double uncoveredFraction = 0;
   double uncoveredDistanceMm = 0;
   std::vector<std::string> warnings;
   double seconds = 0;
+  std::vector<int> grossOutliers;    ///< rows left out of the levels as gross outliers (FitOptions), ascending
 };
 
 /// Fits `generator`'s manifold surface to `points` (n x 3, mm, n >= 20). Throws InvalidInput for bad

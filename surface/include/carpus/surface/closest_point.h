@@ -17,6 +17,10 @@
 
 namespace carpus {
 
+/// The largest coordinate magnitude (mm) of a query point (or ray origin) that the queries accept:
+/// beyond it squared distances would overflow a double. Queries throw InvalidInput for such points.
+inline constexpr double kMaxQueryCoordinate = 1e150;  // (the messages quote it as "1e150")
+
 struct SurfaceQueryOptions {
   int resolution = 4;            ///< tessellation cells per quad side for the Embree BVH
   int maxIterations = 40;        ///< Newton iterations per candidate
