@@ -1348,7 +1348,7 @@ FitResult fitSurface(const Eigen::MatrixX3d& Dall, const Polyhedron& generator, 
             " the generator may not match the data";
       res.warnings.push_back(os.str());
     }
-    globalOnD = globalOnD || Dkept.rows() > 0;
+    globalOnD = true;  // P: the global projection of D (all points, or the kept ones)
   }
   const Eigen::MatrixX3d& D = Dkept.rows() > 0 ? Dkept : Dall;
   const double extent = (D.colwise().maxCoeff() - D.colwise().minCoeff()).norm();
