@@ -35,6 +35,9 @@ namespace {
 struct Setup {
   ManifoldSurface surface;
   std::unique_ptr<SurfaceQuery> query;
+  // The same surface with the fit's settings for its levels' own projections: no index (local
+  // refinement only) and the Newton tolerance 1e-10 of the size (fit.cpp, project()).
+  std::unique_ptr<SurfaceQuery> fitQuery;
   Eigen::MatrixX3d X;            // queries
   Eigen::MatrixX3d Xmoved;       // the same queries moved by 0.05 mm (warm start input)
   std::vector<SurfacePoint> seeds;
@@ -61,7 +64,11 @@ Setup& setup(int resolution) {
     X.row(i) = (S.position(sites[i]) + u(rng) * S.normal(sites[i])).transpose();
     Y.row(i) = X.row(i) + 0.05 * Eigen::RowVector3d(g(rng), g(rng), g(rng)).normalized();
   }
-  s = std::make_unique<Setup>(Setup{S, std::move(Q), X, Y, {}});
+  SurfaceQueryOptions fo;
+  fo.buildIndex = false;
+  fo.tolerance = 1e-10;
+  auto F = std::make_unique<SurfaceQuery>(S, fo);
+  s = std::make_unique<Setup>(Setup{S, std::move(Q), std::move(F), X, Y, {}});
   const auto feet = s->query->closestPoints(X, 0, &s->models);
   for (const auto& f : feet) s->seeds.push_back(f.foot);
   return *s;
@@ -122,12 +129,13 @@ void BM_SmoothClosestPointColdExact(benchmark::State& state) {
 
 // (c) and (c''): the local warm start, from the bare feet or from their models.
 template <typename Seed>
-void runWarm(benchmark::State& state, const std::vector<Seed> Setup::*seeds) {
+void runWarm(benchmark::State& state, const std::vector<Seed> Setup::*seeds, bool fitTolerance = false) {
   Setup& s = setup(static_cast<int>(state.range(0)));
   const int threads = static_cast<int>(state.range(1));
+  const SurfaceQuery& Q = fitTolerance ? *s.fitQuery : *s.query;
   std::vector<ClosestPoint> r;
   for (auto _ : state) {
-    r = s.query->closestPointsFrom(s.Xmoved, s.*seeds, threads);
+    r = Q.closestPointsFrom(s.Xmoved, s.*seeds, threads);
     benchmark::DoNotOptimize(r.data());
   }
   state.SetItemsProcessed(state.iterations() * s.X.rows());
@@ -140,6 +148,12 @@ void BM_SmoothClosestPointWarm(benchmark::State& state) { runWarm(state, &Setup:
 // (c'') The same warm start from the feet's models (FootModel, kept by the cold queries that found
 // them): the first Newton step needs no evaluation of the surface.
 void BM_SmoothClosestPointWarmModel(benchmark::State& state) { runWarm(state, &Setup::models); }
+
+// (c-fit) The same two warm starts with the settings of the fit's own projections between its solves
+// (SurfaceQueryOptions::tolerance 1e-10 instead of 1e-12, no index): the last Newton step may be 100x
+// longer, so fewer queries need a third evaluation; accuracy against (d) in BM_AccuracyAgainstExhaustive.
+void BM_SmoothClosestPointWarmFitTolerance(benchmark::State& state) { runWarm(state, &Setup::seeds, true); }
+void BM_SmoothClosestPointWarmModelFitTolerance(benchmark::State& state) { runWarm(state, &Setup::models, true); }
 
 // (c') The warm start with the global certificate (closestPointsSeeded: the seed's region first,
 // then the same candidate search as the cold query, bounded by the refined seed's distance), from the
@@ -181,6 +195,7 @@ void BM_AccuracyAgainstExhaustive(benchmark::State& state) {
   Eigen::MatrixX3d P(static_cast<Eigen::Index>(sites.size()), 3);
   for (std::size_t k = 0; k < sites.size(); ++k) P.row(static_cast<Eigen::Index>(k)) = S.position(sites[k]).transpose();
   double worstCold = 0, worstWarm = 0, worstWarmModel = 0, worstCertified = 0, worstCertifiedModel = 0;
+  double worstFit = 0, worstFitModel = 0;
   for (auto _ : state) {
     const auto cold = s.query->closestPoints(s.X.topRows(n), 1);
     const std::vector<SurfacePoint> seeds(s.seeds.begin(), s.seeds.begin() + n);
@@ -189,6 +204,8 @@ void BM_AccuracyAgainstExhaustive(benchmark::State& state) {
     const auto warmModel = s.query->closestPointsFrom(s.Xmoved.topRows(n), models, 1);
     const auto certified = s.query->closestPointsSeeded(s.Xmoved.topRows(n), seeds, 1);
     const auto certifiedModel = s.query->closestPointsSeeded(s.Xmoved.topRows(n), models, 1);
+    const auto fit = s.fitQuery->closestPointsFrom(s.Xmoved.topRows(n), seeds, 1);
+    const auto fitModel = s.fitQuery->closestPointsFrom(s.Xmoved.topRows(n), models, 1);
     for (int i = 0; i < n; ++i) {
       for (int pass = 0; pass < 2; ++pass) {
         const Eigen::Vector3d x = (pass == 0 ? s.X : s.Xmoved).row(i).transpose();
@@ -210,6 +227,8 @@ void BM_AccuracyAgainstExhaustive(benchmark::State& state) {
           worstWarmModel = std::max(worstWarmModel, std::abs(warmModel[i].distance - ref));
           worstCertified = std::max(worstCertified, std::abs(certified[i].distance - ref));
           worstCertifiedModel = std::max(worstCertifiedModel, std::abs(certifiedModel[i].distance - ref));
+          worstFit = std::max(worstFit, std::abs(fit[i].distance - ref));
+          worstFitModel = std::max(worstFitModel, std::abs(fitModel[i].distance - ref));
         }
       }
     }
@@ -219,6 +238,8 @@ void BM_AccuracyAgainstExhaustive(benchmark::State& state) {
   state.counters["max_err_warm_model_mm"] = worstWarmModel;
   state.counters["max_err_warm_certified_mm"] = worstCertified;
   state.counters["max_err_warm_certified_model_mm"] = worstCertifiedModel;
+  state.counters["max_err_warm_fit_tolerance_mm"] = worstFit;
+  state.counters["max_err_warm_model_fit_tolerance_mm"] = worstFitModel;
 }
 
 }  // namespace
@@ -228,6 +249,8 @@ BENCHMARK(BM_SmoothClosestPointCold)->Args({2, 1})->Args({4, 1})->Args({8, 1})->
 BENCHMARK(BM_SmoothClosestPointColdExact)->Args({4, 1})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
 BENCHMARK(BM_SmoothClosestPointWarm)->Args({4, 1})->Args({4, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
 BENCHMARK(BM_SmoothClosestPointWarmModel)->Args({4, 1})->Args({4, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
+BENCHMARK(BM_SmoothClosestPointWarmFitTolerance)->Args({4, 1})->Args({4, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
+BENCHMARK(BM_SmoothClosestPointWarmModelFitTolerance)->Args({4, 1})->Args({4, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
 BENCHMARK(BM_SmoothClosestPointWarmCertified)->Args({4, 1})->Args({4, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
 BENCHMARK(BM_SmoothClosestPointWarmCertifiedModel)->Args({4, 1})->Args({4, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
 BENCHMARK(BM_BuildIndex)->Arg(3)->Arg(4)->Unit(benchmark::kMillisecond)->UseRealTime();
