@@ -842,6 +842,11 @@ CloudCore cloudCore(const Eigen::MatrixX3d& D) {
 // (a bone's farthest points lie within ~3 of them): the alignment's principal axes leave them out.
 constexpr double kCoreRadii = 10;
 
+// Data whose smallest principal spread (RMS along the axis) is below this fraction of the largest are
+// called flat (measured: the nine real carpal bones 0.46-0.73 of it, the real distal radius 0.69, the
+// phantom torus 0.19).
+constexpr double kFlatSpread = 0.01;
+
 // Weight 1 for the points of D within kCoreRadii median radii of its median (its core c), 0 beyond.
 Eigen::VectorXd coreWeights(const Eigen::MatrixX3d& D, const CloudCore& c) {
   Eigen::VectorXd w(D.rows());
@@ -1299,6 +1304,27 @@ FitResult fitSurface(const Eigen::MatrixX3d& Dall, const Polyhedron& generator, 
   // P: the current projection. globalOnD: P is the global projection of all of D onto the current
   // S (after the alignment and at the end of each level), which a level fitting all of D starts from
   // instead of projecting again (the same S and D: the same result).
+  // Flat or collinear data (e.g. one CT slice, or a wrongly read file): the surface can only fold flat
+  // onto them. The fit goes on (a status and finite surface), with a warning that says so.
+  {
+    Eigen::Vector3d c;
+    Eigen::Matrix3d U;
+    double var;
+    principalAxes(Dall, Eigen::VectorXd::Ones(Dall.rows()), c, U, var);
+    const Eigen::MatrixX3d Y = Dall.rowwise() - c.transpose();
+    const Eigen::Vector3d spread = (Y * U).colwise().norm().transpose() / std::sqrt(static_cast<double>(Dall.rows()));
+    const double thinnest = spread.minCoeff() / spread.maxCoeff();
+    if (thinnest < kFlatSpread) {
+      const double middle = spread[1] / spread.maxCoeff();
+      std::ostringstream os;
+      os.precision(3);
+      os << "the data are nearly " << (middle < kFlatSpread ? "collinear" : "flat") << " (principal spreads "
+         << spread[0] << ", " << spread[1] << ", " << spread[2]
+         << " mm): the surface can only fold flat onto them and encloses no volume";
+      res.warnings.push_back(os.str());
+    }
+  }
+
   Projection P;
   bool globalOnD = false;
   const CloudCore core = o.grossOutlierFactor > 0 ? cloudCore(Dall) : CloudCore{};

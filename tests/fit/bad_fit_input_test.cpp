@@ -129,6 +129,9 @@ TEST(BadFitInput, DegenerateButFinitePointSetsFitOrFailCleanly) {
   for (const Eigen::MatrixX3d* P : {&line, &plane}) {
     try {
       const fit::FitResult r = fitSurface(*P, cubeGenerator(), quickOptions());
+      // Said in a warning: the surface folds flat onto such data.
+      ASSERT_FALSE(r.warnings.empty());
+      EXPECT_THAT(r.warnings[0], testing::HasSubstr(P == &line ? "the data are nearly collinear" : "the data are nearly flat"));
       if (r.status == Status::Success) {
         EXPECT_TRUE(r.surface.controlPoints().allFinite());
         EXPECT_TRUE(std::isfinite(r.final.rmsMm));
