@@ -821,7 +821,6 @@ struct Similarity {
   }
 };
 
-// Principal axes of a point set (columns sorted by decreasing variance), centroid, variance sum.
 // The cloud's core: its coordinate-wise median and the median distance of the points from it (robust
 // against a minority of stray points, however far).
 struct CloudCore {
@@ -855,6 +854,7 @@ Eigen::VectorXd coreWeights(const Eigen::MatrixX3d& D, const CloudCore& c) {
   return w;
 }
 
+// Principal axes of a point set (columns sorted by decreasing variance), centroid, variance sum.
 void principalAxes(const Eigen::MatrixX3d& X, const Eigen::VectorXd& weights, Eigen::Vector3d& c, Eigen::Matrix3d& U,
                    double& var) {
   const double W = weights.sum();
@@ -1301,9 +1301,6 @@ FitResult fitSurface(const Eigen::MatrixX3d& Dall, const Polyhedron& generator, 
     }
   };
 
-  // P: the current projection. globalOnD: P is the global projection of all of D onto the current
-  // S (after the alignment and at the end of each level), which a level fitting all of D starts from
-  // instead of projecting again (the same S and D: the same result).
   // Flat or collinear data (e.g. one CT slice, or a wrongly read file): the surface can only fold flat
   // onto them. The fit goes on (a status and finite surface), with a warning that says so.
   {
@@ -1325,6 +1322,9 @@ FitResult fitSurface(const Eigen::MatrixX3d& Dall, const Polyhedron& generator, 
     }
   }
 
+  // P: the current projection. globalOnD: P is the global projection of all of D onto the current
+  // S (after the alignment and at the end of each level), which a level fitting all of D starts from
+  // instead of projecting again (the same S and D: the same result).
   Projection P;
   bool globalOnD = false;
   const CloudCore core = o.grossOutlierFactor > 0 ? cloudCore(Dall) : CloudCore{};
@@ -1652,16 +1652,20 @@ FitResult fitSurface(const Eigen::MatrixX3d& Dall, const Polyhedron& generator, 
   }
   if (Dkept.rows() > 0) {
     // The gross outliers' own distances to the final surface, with the fitted points' in data order.
-    const Projection G = project(S, rowsOf(Dall, res.grossOutliers), nullptr, o.threads);
+    // After a failed solve the surface may not be finite: their distances are then infinite and their
+    // feet invalid (the status says the fit failed).
     res.distances.resize(Dall.rows());
     res.feet.resize(static_cast<std::size_t>(Dall.rows()));
     for (std::size_t k = 0; k < keptRows.size(); ++k) {
       res.distances[keptRows[k]] = P.distance[static_cast<Eigen::Index>(k)];
       res.feet[static_cast<std::size_t>(keptRows[k])] = P.feet[k];
     }
+    const bool usable = res.status != Status::NumericalIssue && S.controlPoints().allFinite();
+    const Projection G = usable ? project(S, rowsOf(Dall, res.grossOutliers), nullptr, o.threads) : Projection{};
     for (std::size_t k = 0; k < res.grossOutliers.size(); ++k) {
-      res.distances[res.grossOutliers[k]] = G.distance[static_cast<Eigen::Index>(k)];
-      res.feet[static_cast<std::size_t>(res.grossOutliers[k])] = G.feet[k];
+      const int row = res.grossOutliers[k];
+      res.distances[row] = usable ? G.distance[static_cast<Eigen::Index>(k)] : std::numeric_limits<double>::infinity();
+      res.feet[static_cast<std::size_t>(row)] = usable ? G.feet[k] : SurfacePoint{};
     }
   } else {
     res.distances = P.distance;
