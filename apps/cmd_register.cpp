@@ -58,7 +58,13 @@ int runRegister(const RegisterArgs& a) {
   o.trimFraction = a.trim;
   if (!a.init.empty()) o.initialTransform = readPoseJson(a.init);
   const SurfaceQuery Q(S);
-  const kinematics::RegistrationResult r = kinematics::registerSurface(Q, X, o);
+  const kinematics::RegistrationResult r = [&] {
+    try {
+      return kinematics::registerSurface(Q, X, o);
+    } catch (const InvalidInput& e) {  // name the file: the registration's messages name only rows and options
+      throw InvalidInput(a.points + ": " + e.what());
+    }
+  }();
   if (r.status == Status::NumericalIssue) throw InvalidInput(a.points + ": registration failed: " + r.message);
   nlohmann::json j;
   j["surface"] = a.surface;

@@ -403,10 +403,14 @@ std::string fmt3(const Eigen::RowVector3d& x) { return detail::concat(x[0], ", "
 void validate(const Eigen::MatrixX3d& points, const RegistrationOptions& o) {
   if (points.rows() < 6)
     CARPUS_THROW_INPUT("registration: needs at least 6 points (6 degrees of freedom), got ", points.rows());
-  for (Eigen::Index i = 0; i < points.rows(); ++i)
+  for (Eigen::Index i = 0; i < points.rows(); ++i) {
     if (!points.row(i).allFinite())
       CARPUS_THROW_INPUT("registration: point row ", i, " (0-based) is (", fmt3(points.row(i)),
                          "): expected finite coordinates");
+    if (points.row(i).cwiseAbs().maxCoeff() > kMaxQueryCoordinate)
+      CARPUS_THROW_INPUT("registration: point row ", i, " (0-based) is (", fmt3(points.row(i)),
+                         "): a coordinate beyond 1e150 mm, where squared distances overflow");
+  }
   if (!(o.trimFraction > 0 && o.trimFraction <= 1))
     CARPUS_THROW_INPUT("registration: trimFraction must be in (0, 1], got ", o.trimFraction);
   if (o.rollStarts < 1) CARPUS_THROW_INPUT("registration: rollStarts must be >= 1, got ", o.rollStarts);

@@ -28,6 +28,7 @@ class BadCliInput : public carpus::test::CliFolderTest {
     write("nan.xyz", "1 2 3\n4 nan 6\n");
     write("empty.xyz", "");
     write("one.xyz", "1 2 3\n");
+    write("huge.xyz", "0 0 0\n1 0 0\n0 1 0\n0 0 1\n1 1 0\n1 0 1\n0 1 1\n1 1 1\n0 0 1e155\n");
     write("scaled.json", R"({"reference": "neutral", "poses": {"lun": {"p1": [[2,0,0,0],[0,2,0,0],[0,0,2,0],[0,0,0,1]]}}})");
     write("overflow.json", R"({"reference": "neutral", "poses": {"lun": {"p1": [[1,0,0,1e400],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}}})");
     write("ok.json", R"({"reference": "neutral", "poses": {"rad": {"p1": [[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}, "lun": {"p1": [[1,0,0,1],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}}})");
@@ -103,6 +104,11 @@ TEST_F(BadCliInput, BadInputFilesExitWith1AndWriteNothing) {
   expectFailure("fit nan.xyz -g cube.obj -o f.surface", 1, "nan.xyz: line 2: point 1 has a non-finite coordinate");
   expectFailure("distance cube.surface nan.xyz -o d.csv", 1, "nan.xyz: line 2: point 1 has a non-finite coordinate");
   expectFailure("register cube.surface nan.xyz -o r.json", 1, "nan.xyz: line 2: point 1 has a non-finite coordinate");
+  expectFailure("register cube.surface huge.xyz -o r.json", 1,
+                "huge.xyz: registration: point row 8 (0-based) is (0, 0, 1e+155): a coordinate beyond 1e150 mm, where "
+                "squared distances overflow");
+  expectFailure("distance cube.surface huge.xyz -o d.csv", 1,
+                "huge.xyz: point 8 (0, 0, 1e+155) has a coordinate beyond 1e150 mm, where squared distances overflow");
   expectFailure("convert nan.obj o.ply", 1, "nan.obj: line 2: vertex 1 has a non-finite coordinate");
   expectFailure("tessellate nan.obj -o t.ply", 1,
                 "nan.obj: line 1: not a carpus surface file (expected the header 'carpus-surface 1')");

@@ -434,6 +434,12 @@ TEST(Registration, BadInput) {
   }
   bad(17, 1) = std::numeric_limits<double>::infinity();
   EXPECT_THROW(ck::registerSurface(lQuery(), bad), carpus::InvalidInput);
+  // Finite, but beyond the closest points' range: named here, not as a query point in the bone's frame.
+  bad(17, 1) = 3e152;
+  EXPECT_THAT([&] { ck::registerSurface(lQuery(), bad); },
+              testing::ThrowsMessage<carpus::InvalidInput>(HasSubstr("point row 17 (0-based) is")));
+  EXPECT_THAT([&] { ck::registerSurface(lQuery(), bad); },
+              testing::ThrowsMessage<carpus::InvalidInput>(HasSubstr("a coordinate beyond 1e150 mm")));
 
   // Empty and too few points.
   try {
