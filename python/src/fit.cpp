@@ -69,7 +69,8 @@ py::dict resultDict(const FitResult& r) {
   return py::dict("status"_a = std::string(toString(r.status)), "message"_a = r.message, "levels"_a = levels,
                   "final"_a = levelDict(r.final), "seconds"_a = r.seconds, "count"_a = r.distances.size(),
                   "uncovered_fraction"_a = r.uncoveredFraction, "uncovered_distance_mm"_a = r.uncoveredDistanceMm,
-                  "warnings"_a = r.warnings, "gross_outliers"_a = r.grossOutliers);
+                  "warnings"_a = r.warnings, "gross_outliers"_a = r.grossOutliers.size(),
+                  "gross_outlier_points"_a = r.grossOutliers);
 }
 
 py::dict landmarksDict(const std::vector<PhantomLandmark>& landmarks) {
@@ -130,7 +131,7 @@ void bindFit(py::module_& m) {
                     "List of int: rows left out of the levels as gross outliers (gross_outlier_factor), ascending.")
       .def("as_dict", &resultDict,
            "Summary as a dict: status (str), message, levels (list of dicts), final (dict), seconds, count, "
-           "uncovered_fraction, uncovered_distance_mm, warnings, gross_outliers "
+           "uncovered_fraction, uncovered_distance_mm, warnings, gross_outliers (count), gross_outlier_points "
            "(the layout of `carpus fit --report`).")
       .def("__repr__", [](const FitResult& r) {
         return detail::concat("carpus.fit.FitResult(status=", toString(r.status), ", rms_mm=", r.final.rmsMm,

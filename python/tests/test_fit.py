@@ -148,7 +148,7 @@ def test_gross_outliers_are_left_out(lunate):
     D = np.vstack([P, [[1000.0, 0.0, 0.0]]])
     r = fit.fit_surface(D, G, levels=2)
     assert r.gross_outliers == [n]
-    assert r.as_dict()["gross_outliers"] == [n]
+    assert r.as_dict()["gross_outliers"] == 1 and r.as_dict()["gross_outlier_points"] == [n]
     assert any("gross outliers" in w for w in r.warnings)
     assert r.distances.shape == (n + 1,) and r.distances[n] > 980
     assert r.final.max_mm == pytest.approx(r.distances.max())
