@@ -112,8 +112,10 @@ struct FitResult {
   ManifoldSurface surface;
   Status status = Status::Success;
   std::string message;               ///< explanation when status != Success
-  std::vector<LevelReport> levels;   ///< alignment (if any) then one per fitted level
-  LevelReport final;
+  /// Alignment (if any; over every point) then one per fitted level (over the points fitted: without
+  /// the gross outliers).
+  std::vector<LevelReport> levels;
+  LevelReport final;                 ///< the returned surface against every data point
   Eigen::VectorXd distances;         ///< unsigned data-to-surface distance per point (mm)
   std::vector<SurfacePoint> feet;    ///< foot point per data point
   /// Surface-to-data coverage: the fraction of the fitted surface's area farther than
