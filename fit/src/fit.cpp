@@ -1370,8 +1370,10 @@ FitResult fitSurface(const Eigen::MatrixX3d& Dall, const Polyhedron& generator, 
       P = restrictRows(P, keptRows);
     } else if (!gross.empty()) {
       os << gross.size() << " of " << Dall.rows() << " points lie farther than " << limit
-         << " mm from the aligned generator: too many to be gross outliers (at most 10%), so all are fitted;"
-            " the generator may not match the data";
+         << " mm from the aligned generator: "
+         << (gross.size() * 10 > static_cast<std::size_t>(Dall.rows())
+                 ? "too many to be gross outliers (at most 10%), so all are fitted; the generator may not match the data"
+                 : "leaving them out would leave fewer than 20 points, so all are fitted");
       res.warnings.push_back(os.str());
     }
     globalOnD = true;  // P: the global projection of D (all points, or the kept ones)

@@ -584,6 +584,18 @@ TEST(Fit, GrossOutliersAreLeftOutOfTheFit) {
   std::printf("one point 1 m away, factor 0: two-sided %.4f mm, hausdorff %.4f mm\n", twoPulled, hausPulled);
   EXPECT_TRUE(pulled.grossOutliers.empty());
   EXPECT_GT(hausPulled, 3 * hausClean);
+  // More than 10% of the points far off (scattered through a box of 20 m): too many to call outliers;
+  // all are fitted, with a warning.
+  const Eigen::Index many = n / 8;
+  Eigen::MatrixX3d M(n + many, 3);
+  M.topRows(n) = c.ct.points;
+  for (Eigen::Index i = 0; i < many; ++i) M.row(n + i) = (centre + 250.0 * Eigen::Vector3d(u(rng), u(rng), u(rng))).transpose();
+  FitOptions one;
+  one.levels = 1;
+  const FitResult crowd = fitSurface(M, c.generator, one);
+  EXPECT_TRUE(crowd.grossOutliers.empty());
+  ASSERT_FALSE(crowd.warnings.empty());
+  EXPECT_THAT(crowd.warnings[0], HasSubstr("too many to be gross outliers (at most 10%), so all are fitted"));
 }
 
 // The final report's iterations and seconds are the fit's totals (not the zeros of a bare distance report).
