@@ -124,8 +124,8 @@ void bindFit(py::module_& m) {
       .def_readonly("uncovered_distance_mm", &FitResult::uncoveredDistanceMm,
                     "8% of the bounding-box diagonal of the fitted data (without gross outliers), mm.")
       .def_readonly("warnings", &FitResult::warnings,
-                    "List of str: e.g. more than 2% of the surface far from the data (missing data, or a "
-                    "generator of the wrong topology).")
+                    "List of str: e.g. more than 1% of the surface far from the data (missing data, or a "
+                    "generator of the wrong topology), gross outliers left out, flat or collinear data.")
       .def_readonly("seconds", &FitResult::seconds, "Wall time of the fit, s.")
       .def_readonly("gross_outliers", &FitResult::grossOutliers,
                     "List of int: rows left out of the levels as gross outliers (gross_outlier_factor), ascending.")
