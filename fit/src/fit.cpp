@@ -1283,7 +1283,7 @@ FitResult fitSurface(const Eigen::MatrixX3d& Dall, const Polyhedron& generator, 
   const double extentAll = (Dall.colwise().maxCoeff() - Dall.colwise().minCoeff()).norm();
   if (!(extentAll > 0)) CARPUS_THROW_INPUT("fit: all data points coincide");
 
-  FitResult res{ManifoldSurface::fromGenerator(generator, o.surface), Status::Success, {}, {}, {}, {}, {}, 0, 0, {}, 0};
+  FitResult res{ManifoldSurface::fromGenerator(generator, o.surface), Status::Success, {}, {}, {}, {}, {}, 0, 0, {}, 0, {}};
   ManifoldSurface& S = res.surface;
   auto report = [&](int level, int iterations, double seconds, const Projection& P) {
     LevelReport r = distanceStatistics(P.distance);
