@@ -25,7 +25,7 @@ int runDistance(const DistanceArgs& a) {
   const Eigen::MatrixX3d X = readPointCloud(a.points);
   if (X.rows() == 0) throw InvalidInput(a.points + ": no points");
   for (Eigen::Index i = 0; i < X.rows(); ++i)
-    if (X.row(i).cwiseAbs().maxCoeff() > kMaxQueryCoordinate)
+    if (beyondQueryRange(X.row(i)))
       CARPUS_THROW_INPUT(a.points, ": point ", i, " (", X(i, 0), ", ", X(i, 1), ", ", X(i, 2),
                          ") has a coordinate beyond 1e150 mm, where squared distances overflow");
   SurfaceQueryOptions qo;

@@ -854,9 +854,10 @@ Eigen::VectorXd coreWeights(const Eigen::MatrixX3d& D, const CloudCore& c) {
   return w;
 }
 
-// Principal axes of a point set (columns sorted by decreasing variance), centroid, variance sum.
+// Principal axes of a point set (columns sorted by decreasing variance), centroid, variance sum, and
+// when asked the variance along each axis (the same order, clamped at 0).
 void principalAxes(const Eigen::MatrixX3d& X, const Eigen::VectorXd& weights, Eigen::Vector3d& c, Eigen::Matrix3d& U,
-                   double& var) {
+                   double& var, Eigen::Vector3d* axisVariance = nullptr) {
   const double W = weights.sum();
   c = (X.transpose() * weights) / W;
   const Eigen::MatrixX3d Y = X.rowwise() - c.transpose();
@@ -866,6 +867,7 @@ void principalAxes(const Eigen::MatrixX3d& X, const Eigen::VectorXd& weights, Ei
   U.col(1) = es.eigenvectors().col(1);
   U.col(2) = U.col(0).cross(U.col(1));
   var = C.trace();
+  if (axisVariance) *axisVariance = es.eigenvalues().reverse().cwiseMax(0.0);
 }
 
 // Initial alignment: principal axes + scale (24 right-handed axis assignments), then trimmed similarity ICP.
@@ -1254,7 +1256,7 @@ FitResult fitSurface(const Eigen::MatrixX3d& Dall, const Polyhedron& generator, 
   if (Dall.rows() < 20) CARPUS_THROW_INPUT("fit: ", Dall.rows(), " data points; a fit needs at least 20");
   for (Eigen::Index i = 0; i < Dall.rows(); ++i) {
     if (!Dall.row(i).allFinite()) CARPUS_THROW_INPUT("fit: data point ", i, " has a non-finite coordinate");
-    if (Dall.row(i).cwiseAbs().maxCoeff() > kMaxQueryCoordinate)
+    if (beyondQueryRange(Dall.row(i)))
       CARPUS_THROW_INPUT("fit: data point ", i, " has a coordinate of magnitude ", Dall.row(i).cwiseAbs().maxCoeff(),
                          " mm, beyond 1e150 mm (its squared distances would overflow)");
   }
@@ -1307,9 +1309,9 @@ FitResult fitSurface(const Eigen::MatrixX3d& Dall, const Polyhedron& generator, 
     Eigen::Vector3d c;
     Eigen::Matrix3d U;
     double var;
-    principalAxes(Dall, Eigen::VectorXd::Ones(Dall.rows()), c, U, var);
-    const Eigen::MatrixX3d Y = Dall.rowwise() - c.transpose();
-    const Eigen::Vector3d spread = (Y * U).colwise().norm().transpose() / std::sqrt(static_cast<double>(Dall.rows()));
+    Eigen::Vector3d axisVariance;
+    principalAxes(Dall, Eigen::VectorXd::Ones(Dall.rows()), c, U, var, &axisVariance);
+    const Eigen::Vector3d spread = axisVariance.cwiseSqrt();  // RMS along each axis, largest first
     const double thinnest = spread.minCoeff() / spread.maxCoeff();
     if (thinnest < kFlatSpread) {
       const double middle = spread[1] / spread.maxCoeff();

@@ -407,7 +407,7 @@ void validate(const Eigen::MatrixX3d& points, const RegistrationOptions& o) {
     if (!points.row(i).allFinite())
       CARPUS_THROW_INPUT("registration: point row ", i, " (0-based) is (", fmt3(points.row(i)),
                          "): expected finite coordinates");
-    if (points.row(i).cwiseAbs().maxCoeff() > kMaxQueryCoordinate)
+    if (beyondQueryRange(points.row(i)))
       CARPUS_THROW_INPUT("registration: point row ", i, " (0-based) is (", fmt3(points.row(i)),
                          "): a coordinate beyond 1e150 mm, where squared distances overflow");
   }

@@ -990,7 +990,7 @@ void checkFinite(const Eigen::Vector3d& x, Eigen::Index row) {
   if (!x.allFinite())
     CARPUS_THROW_INPUT("closest point: query point ", row, " has a non-finite coordinate (", x[0], ", ", x[1],
                        ", ", x[2], ")");
-  if (x.cwiseAbs().maxCoeff() > kMaxQueryCoordinate)
+  if (beyondQueryRange(x))
     CARPUS_THROW_INPUT("closest point: query point ", row, " (", x[0], ", ", x[1], ", ", x[2],
                        ") has a coordinate beyond 1e150 mm, where squared distances overflow");
 }
@@ -1299,7 +1299,7 @@ RayHit SurfaceQuery::intersect(const Eigen::Vector3d& origin, const Eigen::Vecto
                                double tMax) const {
   if (!origin.allFinite())
     CARPUS_THROW_INPUT("ray cast: origin (", origin[0], ", ", origin[1], ", ", origin[2], ") has a non-finite coordinate");
-  if (origin.cwiseAbs().maxCoeff() > kMaxQueryCoordinate)
+  if (beyondQueryRange(origin))
     CARPUS_THROW_INPUT("ray cast: origin (", origin[0], ", ", origin[1], ", ", origin[2], ") has a coordinate beyond 1e150 mm, where squared distances overflow");
   if (!direction.allFinite())
     CARPUS_THROW_INPUT("ray cast: direction (", direction[0], ", ", direction[1], ", ", direction[2],

@@ -21,6 +21,12 @@ namespace carpus {
 /// beyond it squared distances would overflow a double. Queries throw InvalidInput for such points.
 inline constexpr double kMaxQueryCoordinate = 1e150;  // (the messages quote it as "1e150")
 
+/// Whether a finite point (or row) lies beyond kMaxQueryCoordinate in some coordinate.
+template <typename Derived>
+bool beyondQueryRange(const Eigen::MatrixBase<Derived>& x) {
+  return x.cwiseAbs().maxCoeff() > kMaxQueryCoordinate;
+}
+
 struct SurfaceQueryOptions {
   int resolution = 4;            ///< tessellation cells per quad side for the Embree BVH
   int maxIterations = 40;        ///< Newton iterations per candidate
