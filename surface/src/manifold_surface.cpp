@@ -379,6 +379,26 @@ int ManifoldSurface::nearestCorner(const SurfacePoint& p) {
 
 namespace {
 
+// Four doubles in one vector (GCC's vector extension): one AVX register in the AVX2 build, two SSE
+// registers in the baseline one; the same per-lane arithmetic in both.
+typedef double V4 __attribute__((vector_size(32)));
+
+// The control point (x, y, z) at g in lanes 0-2. `more`: another control point follows in the same
+// row, so the four doubles from g can be read at once (lane 3 then holds its x); otherwise the read ends
+// at g's z (the four doubles before it, shifted; g - 1 is the previous point's z) or, when g is a row's
+// only point, the three are read alone.
+[[gnu::always_inline]] inline void loadPoint(const double* g, bool more, bool previous, V4& v) {
+  if (more) {
+    __builtin_memcpy(&v, g, sizeof v);
+  } else if (previous) {
+    V4 t;
+    __builtin_memcpy(&t, g - 1, sizeof t);
+    v = __builtin_shufflevector(t, t, 1, 2, 3, 3);
+  } else {
+    v = V4{g[0], g[1], g[2], 0.0};
+  }
+}
+
 // Tensor-product sum of one patch: sum_a sum_b Nu[a] Nv[b] G[(iu + a) m + iv + b] (row-major xyz).
 // P is the degree when known at compile time (fully unrolled), or -1.
 template <int P>
@@ -460,7 +480,10 @@ struct PatchValue {
 #pragma GCC diagnostic push
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"  // the basis arrays are filled by evaluate()
 // One patch and its derivatives up to ORDER at w. P is the degree when known at compile time, or -1.
-template <int P, int ORDER>
+// Wide: the coordinates as the lanes of one vector (loadPoint), for the AVX2 build; otherwise scalar
+// (the baseline build, where the vectors would take two SSE registers each and run 2.8x slower). Both
+// do the same sums in the same order: the same bits.
+template <int P, int ORDER, bool Wide>
 [[gnu::always_inline]] static inline PatchValue evaluatePatchT(const ControlPoints& CP, int chart, int deg, int m, Complex w) {
   const int d = P >= 0 ? P : deg;
   const BSplineBasis1D basis(deg, m);
@@ -468,33 +491,67 @@ template <int P, int ORDER>
       ddNv[kMaxDegree + 1];
   const int iu = basis.evaluateT<P>(w.real(), Nu, ORDER >= 1 ? dNu : nullptr, ORDER >= 2 ? ddNu : nullptr);
   const int iv = basis.evaluateT<P>(w.imag(), Nv, ORDER >= 1 ? dNv : nullptr, ORDER >= 2 ? ddNv : nullptr);
-  double E[3] = {0, 0, 0}, Eu[3] = {0, 0, 0}, Ev[3] = {0, 0, 0}, Euu[3] = {0, 0, 0}, Euv[3] = {0, 0, 0},
-         Evv[3] = {0, 0, 0};
   const double* G = CP.data() + 3 * (static_cast<std::size_t>(chart) * m * m);
-  for (int a = 0; a <= d; ++a) {
-    const double* row = G + 3 * ((iu + a) * m + iv);
-    double r0[3] = {0, 0, 0}, r1[3] = {0, 0, 0}, r2[3] = {0, 0, 0};
-    for (int b = 0; b <= d; ++b)
+  PatchValue Pv;
+  if constexpr (!Wide) {
+    double E[3] = {0, 0, 0}, Eu[3] = {0, 0, 0}, Ev[3] = {0, 0, 0}, Euu[3] = {0, 0, 0}, Euv[3] = {0, 0, 0},
+           Evv[3] = {0, 0, 0};
+    for (int a = 0; a <= d; ++a) {
+      const double* row = G + 3 * ((iu + a) * m + iv);
+      double r0[3] = {0, 0, 0}, r1[3] = {0, 0, 0}, r2[3] = {0, 0, 0};
+      for (int b = 0; b <= d; ++b)
+        for (int c = 0; c < 3; ++c) {
+          const double g = row[3 * b + c];
+          r0[c] += Nv[b] * g;
+          if (ORDER >= 1) r1[c] += dNv[b] * g;
+          if (ORDER >= 2) r2[c] += ddNv[b] * g;
+        }
       for (int c = 0; c < 3; ++c) {
-        const double g = row[3 * b + c];
-        r0[c] += Nv[b] * g;
-        if (ORDER >= 1) r1[c] += dNv[b] * g;
-        if (ORDER >= 2) r2[c] += ddNv[b] * g;
-      }
-    for (int c = 0; c < 3; ++c) {
-      E[c] += Nu[a] * r0[c];
-      if (ORDER >= 1) {
-        Eu[c] += dNu[a] * r0[c];
-        Ev[c] += Nu[a] * r1[c];
-      }
-      if (ORDER >= 2) {
-        Euu[c] += ddNu[a] * r0[c];
-        Euv[c] += dNu[a] * r1[c];
-        Evv[c] += Nu[a] * r2[c];
+        E[c] += Nu[a] * r0[c];
+        if (ORDER >= 1) {
+          Eu[c] += dNu[a] * r0[c];
+          Ev[c] += Nu[a] * r1[c];
+        }
+        if (ORDER >= 2) {
+          Euu[c] += ddNu[a] * r0[c];
+          Euv[c] += dNu[a] * r1[c];
+          Evv[c] += Nu[a] * r2[c];
+        }
       }
     }
+    Pv.E = Eigen::Vector3d(E[0], E[1], E[2]);
+    Pv.Eu = Eigen::Vector3d(Eu[0], Eu[1], Eu[2]);
+    Pv.Ev = Eigen::Vector3d(Ev[0], Ev[1], Ev[2]);
+    Pv.Euu = Eigen::Vector3d(Euu[0], Euu[1], Euu[2]);
+    Pv.Euv = Eigen::Vector3d(Euv[0], Euv[1], Euv[2]);
+    Pv.Evv = Eigen::Vector3d(Evv[0], Evv[1], Evv[2]);
+    return Pv;
   }
-  PatchValue Pv;
+  // One control point (x, y, z) per vector of four lanes (the fourth ignored): lane c does exactly the
+  // scalar sums r[c] += N[b] g[c], then E[c] += N[a] r[c], in the same order, so the results keep their
+  // bits, while the AVX2 build does the three coordinates in one instruction.
+  V4 E{}, Eu{}, Ev{}, Euu{}, Euv{}, Evv{};
+  for (int a = 0; a <= d; ++a) {
+    const double* row = G + 3 * ((iu + a) * m + iv);
+    V4 r0{}, r1{}, r2{};
+    for (int b = 0; b <= d; ++b) {
+      V4 g;
+      loadPoint(row + 3 * b, b < d, b > 0, g);
+      r0 += Nv[b] * g;
+      if (ORDER >= 1) r1 += dNv[b] * g;
+      if (ORDER >= 2) r2 += ddNv[b] * g;
+    }
+    E += Nu[a] * r0;
+    if (ORDER >= 1) {
+      Eu += dNu[a] * r0;
+      Ev += Nu[a] * r1;
+    }
+    if (ORDER >= 2) {
+      Euu += ddNu[a] * r0;
+      Euv += dNu[a] * r1;
+      Evv += Nu[a] * r2;
+    }
+  }
   Pv.E = Eigen::Vector3d(E[0], E[1], E[2]);
   Pv.Eu = Eigen::Vector3d(Eu[0], Eu[1], Eu[2]);
   Pv.Ev = Eigen::Vector3d(Ev[0], Ev[1], Ev[2]);
@@ -508,7 +565,7 @@ template <int P, int ORDER>
 // Core evaluation with derivatives up to ORDER w.r.t. the quad's (s, t) (baseCorner < 0) or the chart
 // coordinates of corner baseCorner. Only the charts whose blend is non-zero at p contribute.
 // Inlined into each of its two builds below (the baseline ISA and AVX2).
-template <int P, int ORDER>
+template <int P, int ORDER, bool Wide>
 [[gnu::always_inline]] static inline SurfaceJet evaluateCoreT(const SurfaceTopology& topo, const ControlPoints& CP, const SurfacePoint& p,
                                 int baseCorner) {
   const ChartAtlas& atlas = topo.atlas;
@@ -556,7 +613,7 @@ template <int P, int ORDER>
   }
   PatchValue pv[4];
   for (int i = 0; i < nAct; ++i)
-    if (act[i].b != 0.0) pv[i] = evaluatePatchT<P, ORDER>(CP, act[i].vertex, deg, m, act[i].h.w);
+    if (act[i].b != 0.0) pv[i] = evaluatePatchT<P, ORDER, Wide>(CP, act[i].vertex, deg, m, act[i].h.w);
 
   Eigen::Vector3d N = Eigen::Vector3d::Zero(), Nx = N, Ny = N, Nxx = N, Nxy = N, Nyy = N;
   double D = 0, Dx = 0, Dy = 0, Dxx = 0, Dxy = 0, Dyy = 0;
@@ -649,7 +706,7 @@ template <int P, int ORDER>
 template <int P, int ORDER>
 [[gnu::noinline]] static SurfaceJet evaluateBaseline(const SurfaceTopology& topo, const ControlPoints& CP,
                                                      const SurfacePoint& p, int baseCorner) {
-  return evaluateCoreT<P, ORDER>(topo, CP, p, baseCorner);
+  return evaluateCoreT<P, ORDER, false>(topo, CP, p, baseCorner);
 }
 
 #if CARPUS_AVX2_DISPATCH
@@ -657,7 +714,7 @@ template <int P, int ORDER>
 [[gnu::noinline, gnu::target("avx2")]] static SurfaceJet evaluateAvx2(const SurfaceTopology& topo,
                                                                       const ControlPoints& CP, const SurfacePoint& p,
                                                                       int baseCorner) {
-  return evaluateCoreT<P, ORDER>(topo, CP, p, baseCorner);
+  return evaluateCoreT<P, ORDER, true>(topo, CP, p, baseCorner);
 }
 #endif
 
