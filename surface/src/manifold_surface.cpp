@@ -9,6 +9,7 @@
 #include <list>
 #include <mutex>
 #include <tbb/parallel_for.h>
+#include <type_traits>
 
 #include "bspline.h"
 #include "evaluation_isa.h"
@@ -399,6 +400,14 @@ typedef double V4 __attribute__((vector_size(32)));
   }
 }
 
+// The vector type of an evaluation build, its zero and its (x, y, z) as an Eigen vector.
+template <bool Wide>
+using EvalVec = std::conditional_t<Wide, V4, Eigen::Vector3d>;
+[[gnu::always_inline]] inline void setZero(Eigen::Vector3d& v) { v.setZero(); }
+[[gnu::always_inline]] inline void setZero(V4& v) { v = V4{0.0, 0.0, 0.0, 0.0}; }
+[[gnu::always_inline]] inline Eigen::Vector3d toVector3(const Eigen::Vector3d& v) { return v; }
+[[gnu::always_inline]] inline Eigen::Vector3d toVector3(const V4& v) { return Eigen::Vector3d(v[0], v[1], v[2]); }
+
 // Tensor-product sum of one patch: sum_a sum_b Nu[a] Nv[b] G[(iu + a) m + iv + b] (row-major xyz).
 // P is the degree when known at compile time (fully unrolled), or -1.
 template <int P>
@@ -471,9 +480,12 @@ Eigen::Vector3d ManifoldSurface::position(const SurfacePoint& p) const {
 
 namespace {
 
-struct PatchValue {
-  Eigen::Vector3d E, Eu, Ev, Euu, Euv, Evv;
+// A patch's value and derivatives: Eigen vectors (the baseline build) or V4 (the AVX2 build, below).
+template <typename Vec>
+struct PatchValueT {
+  Vec E, Eu, Ev, Euu, Euv, Evv;
 };
+using PatchValue = PatchValueT<Eigen::Vector3d>;
 
 }  // namespace
 
@@ -484,7 +496,7 @@ struct PatchValue {
 // (the baseline build, where the vectors would take two SSE registers each and run 2.8x slower). Both
 // do the same sums in the same order: the same bits.
 template <int P, int ORDER, bool Wide>
-[[gnu::always_inline]] static inline PatchValue evaluatePatchT(const ControlPoints& CP, int chart, int deg, int m, Complex w) {
+[[gnu::always_inline]] static inline PatchValueT<EvalVec<Wide>> evaluatePatchT(const ControlPoints& CP, int chart, int deg, int m, Complex w) {
   const int d = P >= 0 ? P : deg;
   const BSplineBasis1D basis(deg, m);
   double Nu[kMaxDegree + 1], Nv[kMaxDegree + 1], dNu[kMaxDegree + 1], dNv[kMaxDegree + 1], ddNu[kMaxDegree + 1],
@@ -492,7 +504,7 @@ template <int P, int ORDER, bool Wide>
   const int iu = basis.evaluateT<P>(w.real(), Nu, ORDER >= 1 ? dNu : nullptr, ORDER >= 2 ? ddNu : nullptr);
   const int iv = basis.evaluateT<P>(w.imag(), Nv, ORDER >= 1 ? dNv : nullptr, ORDER >= 2 ? ddNv : nullptr);
   const double* G = CP.data() + 3 * (static_cast<std::size_t>(chart) * m * m);
-  PatchValue Pv;
+  PatchValueT<EvalVec<Wide>> Pv;
   if constexpr (!Wide) {
     double E[3] = {0, 0, 0}, Eu[3] = {0, 0, 0}, Ev[3] = {0, 0, 0}, Euu[3] = {0, 0, 0}, Euv[3] = {0, 0, 0},
            Evv[3] = {0, 0, 0};
@@ -526,7 +538,7 @@ template <int P, int ORDER, bool Wide>
     Pv.Euv = Eigen::Vector3d(Euv[0], Euv[1], Euv[2]);
     Pv.Evv = Eigen::Vector3d(Evv[0], Evv[1], Evv[2]);
     return Pv;
-  }
+  } else {
   // One control point (x, y, z) per vector of four lanes (the fourth ignored): lane c does exactly the
   // scalar sums r[c] += N[b] g[c], then E[c] += N[a] r[c], in the same order, so the results keep their
   // bits, while the AVX2 build does the three coordinates in one instruction.
@@ -552,13 +564,14 @@ template <int P, int ORDER, bool Wide>
       Evv += Nu[a] * r2;
     }
   }
-  Pv.E = Eigen::Vector3d(E[0], E[1], E[2]);
-  Pv.Eu = Eigen::Vector3d(Eu[0], Eu[1], Eu[2]);
-  Pv.Ev = Eigen::Vector3d(Ev[0], Ev[1], Ev[2]);
-  Pv.Euu = Eigen::Vector3d(Euu[0], Euu[1], Euu[2]);
-  Pv.Euv = Eigen::Vector3d(Euv[0], Euv[1], Euv[2]);
-  Pv.Evv = Eigen::Vector3d(Evv[0], Evv[1], Evv[2]);
+  Pv.E = E;
+  Pv.Eu = Eu;
+  Pv.Ev = Ev;
+  Pv.Euu = Euu;
+  Pv.Euv = Euv;
+  Pv.Evv = Evv;
   return Pv;
+  }
 }
 #pragma GCC diagnostic pop
 
@@ -611,11 +624,14 @@ template <int P, int ORDER, bool Wide>
     a.b2 = 0;
     a.b = blend.evaluate(a.r, ORDER >= 1 ? &a.b1 : nullptr, ORDER >= 2 ? &a.b2 : nullptr);
   }
-  PatchValue pv[4];
+  using Vec = EvalVec<Wide>;
+  PatchValueT<Vec> pv[4];
   for (int i = 0; i < nAct; ++i)
     if (act[i].b != 0.0) pv[i] = evaluatePatchT<P, ORDER, Wide>(CP, act[i].vertex, deg, m, act[i].h.w);
 
-  Eigen::Vector3d N = Eigen::Vector3d::Zero(), Nx = N, Ny = N, Nxx = N, Nxy = N, Nyy = N;
+  Vec N;
+  setZero(N);
+  Vec Nx = N, Ny = N, Nxx = N, Nxy = N, Nyy = N;
   double D = 0, Dx = 0, Dy = 0, Dxx = 0, Dxy = 0, Dyy = 0;
   for (int i = 0; i < nAct; ++i) {
     const int k = act[i].k;
@@ -632,7 +648,7 @@ template <int P, int ORDER, bool Wide>
       h.d1 = d1;
       h.d2 = d2;
     }
-    const PatchValue& Pv = pv[i];
+    const PatchValueT<Vec>& Pv = pv[i];
     N += b * Pv.E;
     D += b;
     if (ORDER == 0) continue;
@@ -661,16 +677,16 @@ template <int P, int ORDER, bool Wide>
       continue;
     }
     Chain<double> cb;
-    Chain<Eigen::Vector3d> ce;
+    Chain<Vec> ce;
     if (k == baseCorner) {  // derivatives already w.r.t. the base coordinates
       cb = Chain<double>{bu, bv, buu, buv, bvv};
-      ce = Chain<Eigen::Vector3d>{Pv.Eu, Pv.Ev, Pv.Euu, Pv.Euv, Pv.Evv};
+      ce = Chain<Vec>{Pv.Eu, Pv.Ev, Pv.Euu, Pv.Euv, Pv.Evv};
     } else if (h.d2.real() == 0.0 && h.d2.imag() == 0.0) {  // w affine in the base coordinates
       cb = chainRuleAffine<double>(h, bu, bv, buu, buv, bvv);
-      ce = chainRuleAffine<Eigen::Vector3d>(h, Pv.Eu, Pv.Ev, Pv.Euu, Pv.Euv, Pv.Evv);
+      ce = chainRuleAffine<Vec>(h, Pv.Eu, Pv.Ev, Pv.Euu, Pv.Euv, Pv.Evv);
     } else {
       cb = chainRule<double>(h, bu, bv, buu, buv, bvv);
-      ce = chainRule<Eigen::Vector3d>(h, Pv.Eu, Pv.Ev, Pv.Euu, Pv.Euv, Pv.Evv);
+      ce = chainRule<Vec>(h, Pv.Eu, Pv.Ev, Pv.Euu, Pv.Euv, Pv.Evv);
     }
     Nx += cb.x * Pv.E + b * ce.x;
     Ny += cb.y * Pv.E + b * ce.y;
@@ -683,17 +699,20 @@ template <int P, int ORDER, bool Wide>
     Dxy += cb.xy;
     Dyy += cb.yy;
   }
+  // The quotient N / D and its derivatives (the same expressions in both builds).
   SurfaceJet J;
   const double iD = 1.0 / D;
-  J.position = N * iD;
+  const Vec S = N * iD;
+  J.position = toVector3(S);
   if (ORDER >= 1) {
-    J.du = (Nx - J.position * Dx) * iD;
-    J.dv = (Ny - J.position * Dy) * iD;
-  }
-  if (ORDER >= 2) {
-    J.duu = (Nxx - 2 * J.du * Dx - J.position * Dxx) * iD;
-    J.duv = (Nxy - J.du * Dy - J.dv * Dx - J.position * Dxy) * iD;
-    J.dvv = (Nyy - 2 * J.dv * Dy - J.position * Dyy) * iD;
+    const Vec Su = (Nx - S * Dx) * iD, Sv = (Ny - S * Dy) * iD;
+    J.du = toVector3(Su);
+    J.dv = toVector3(Sv);
+    if (ORDER >= 2) {
+      J.duu = toVector3((Nxx - 2 * Su * Dx - S * Dxx) * iD);
+      J.duv = toVector3((Nxy - Su * Dy - Sv * Dx - S * Dxy) * iD);
+      J.dvv = toVector3((Nyy - 2 * Sv * Dy - S * Dyy) * iD);
+    }
   }
   return J;
 }
