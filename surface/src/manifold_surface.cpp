@@ -373,11 +373,6 @@ ControlPoints ManifoldSurface::defaultControlPoints(const Eigen::MatrixX3d& V) c
   return G;
 }
 
-int ManifoldSurface::nearestCorner(const SurfacePoint& p) {
-  if (p.s < 0.5) return p.t < 0.5 ? 0 : 3;
-  return p.t < 0.5 ? 1 : 2;
-}
-
 namespace {
 
 // Four doubles in one vector (GCC's vector extension): one AVX register in the AVX2 build, two SSE

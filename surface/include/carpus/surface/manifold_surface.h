@@ -142,8 +142,13 @@ class ManifoldSurface {
   /// Valid while manifold vertices and control points are at their defaults from the generator.
   SparseWeights generatorVertexWeights(const SurfacePoint& p) const;
 
-  /// Nearest corner (smallest |z|) of p within its quad.
-  static int nearestCorner(const SurfacePoint& p);
+  /// Nearest corner (smallest |z|) of p within its quad: 0 (s, t < 1/2), 1 (s >= 1/2 > t), 2 (both >= 1/2)
+  /// or 3. Inline and without branches (the closest-point loop calls it per iteration, and a branch on
+  /// random (s, t) mispredicts half the time).
+  static int nearestCorner(const SurfacePoint& p) {
+    const int i = static_cast<int>(!(p.s < 0.5)) + 2 * static_cast<int>(!(p.t < 0.5));
+    return (0x2310 >> (4 * i)) & 0xf;  // i = 0, 1, 2, 3 -> corner 0, 1, 3, 2
+  }
 
   /// The grid^2 tensor-product B-spline basis values of a patch at chart coordinate w (entry i * grid + j
   /// belongs to control point (i, j)): E_v(w) = sum basis_ij * control point (v, i, j).
