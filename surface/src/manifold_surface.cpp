@@ -405,10 +405,28 @@ using EvalVec = std::conditional_t<Wide, V4, Eigen::Vector3d>;
 
 // Tensor-product sum of one patch: sum_a sum_b Nu[a] Nv[b] G[(iu + a) m + iv + b] (row-major xyz).
 // P is the degree when known at compile time (fully unrolled), or -1.
-template <int P>
-inline void patchSum(const double* G, int m, int deg, int iu, int iv, const double* Nu, const double* Nv,
-                     double out[3]) {
+// Wide: the three coordinates as lanes of one vector (the AVX2 build; evaluatePatchT), the same sums.
+template <int P, bool Wide = false>
+[[gnu::always_inline]] inline void patchSum(const double* G, int m, int deg, int iu, int iv, const double* Nu,
+                                            const double* Nv, double out[3]) {
   const int d = P >= 0 ? P : deg;
+  if constexpr (Wide) {
+    V4 e{};
+    for (int a = 0; a <= d; ++a) {
+      const double* row = G + 3 * ((iu + a) * m + iv);
+      V4 r{};
+      for (int b = 0; b <= d; ++b) {
+        V4 g;
+        loadPoint(row + 3 * b, b < d, b > 0, g);
+        r += Nv[b] * g;
+      }
+      e += Nu[a] * r;
+    }
+    out[0] = e[0];
+    out[1] = e[1];
+    out[2] = e[2];
+    return;
+  }
   double e0 = 0, e1 = 0, e2 = 0;
   for (int a = 0; a <= d; ++a) {
     const double* row = G + 3 * ((iu + a) * m + iv);
@@ -427,8 +445,9 @@ inline void patchSum(const double* G, int m, int deg, int iu, int iv, const doub
   out[2] = e2;
 }
 
-template <int P>
-Eigen::Vector3d positionImpl(const SurfaceTopology& topo, const ControlPoints& CP, const SurfacePoint& p) {
+template <int P, bool Wide>
+[[gnu::always_inline]] inline Eigen::Vector3d positionImpl(const SurfaceTopology& topo, const ControlPoints& CP,
+                                                           const SurfacePoint& p) {
   const ChartAtlas& atlas = topo.atlas;
   const int m = topo.options.grid, deg = topo.options.degree;
   const BSplineBasis1D basis(deg, m);
@@ -457,7 +476,7 @@ Eigen::Vector3d positionImpl(const SurfaceTopology& topo, const ControlPoints& C
     const int iu = basis.evaluateT<P>(w.real(), Nu);
     const int iv = basis.evaluateT<P>(w.imag(), Nv);
     double e[3];
-    patchSum<P>(CP.data() + 3 * (static_cast<std::size_t>(vs[i]) * m * m), m, deg, iu, iv, Nu, Nv, e);
+    patchSum<P, Wide>(CP.data() + 3 * (static_cast<std::size_t>(vs[i]) * m * m), m, deg, iu, iv, Nu, Nv, e);
     n0 += b * e[0];
     n1 += b * e[1];
     n2 += b * e[2];
@@ -466,11 +485,34 @@ Eigen::Vector3d positionImpl(const SurfaceTopology& topo, const ControlPoints& C
   return Eigen::Vector3d(n0, n1, n2) / den;
 }
 
+// position() built twice, as the evaluation below (the same bits).
+template <int P>
+[[gnu::noinline]] Eigen::Vector3d positionBaseline(const SurfaceTopology& topo, const ControlPoints& CP,
+                                                   const SurfacePoint& p) {
+  return positionImpl<P, false>(topo, CP, p);
+}
+#if CARPUS_AVX2_DISPATCH
+template <int P>
+[[gnu::noinline, gnu::target("avx2")]] Eigen::Vector3d positionAvx2(const SurfaceTopology& topo,
+                                                                    const ControlPoints& CP, const SurfacePoint& p) {
+  return positionImpl<P, true>(topo, CP, p);
+}
+#endif
+std::atomic<bool>& avx2Flag();
+
+template <int P>
+Eigen::Vector3d positionDispatch(const SurfaceTopology& topo, const ControlPoints& CP, const SurfacePoint& p) {
+#if CARPUS_AVX2_DISPATCH
+  if (avx2Flag().load(std::memory_order_relaxed)) return positionAvx2<P>(topo, CP, p);
+#endif
+  return positionBaseline<P>(topo, CP, p);
+}
+
 }  // namespace
 
 Eigen::Vector3d ManifoldSurface::position(const SurfacePoint& p) const {
-  if (topology_->options.degree == 3) return positionImpl<3>(*topology_, controlPoints_, p);
-  return positionImpl<-1>(*topology_, controlPoints_, p);
+  if (topology_->options.degree == 3) return positionDispatch<3>(*topology_, controlPoints_, p);
+  return positionDispatch<-1>(*topology_, controlPoints_, p);
 }
 
 namespace {

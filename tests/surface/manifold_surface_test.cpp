@@ -479,7 +479,7 @@ TEST(ChartAtlas, TransitionMapsComposeToIdentity) {
   }
 }
 
-// The AVX2 build of the evaluation (chosen by the CPU, manifold_surface.cpp) uses no FMA, so each sum
+// The AVX2 build of the evaluation and of position() (chosen by the CPU, manifold_surface.cpp) uses no FMA, so each sum
 // and product rounds as in the baseline build: both give the same bits for every shape, order and base
 // chart, for cubic and general-degree patches and the C^inf blend (random control points, so that no
 // symmetry hides a difference).
@@ -508,11 +508,15 @@ TEST(ManifoldSurface, Avx2EvaluationGivesTheBaselineBits) {
     auto jets = [&](bool avx2) {
       EXPECT_EQ(detail::useAvx2Evaluation(avx2), avx2);
       std::vector<SurfaceJet> out;
-      for (const SurfacePoint& p : pts)
+      for (const SurfacePoint& p : pts) {
         for (int order = 0; order <= 2; ++order) {
           out.push_back(S.evaluate(p, order));
           for (int k = 0; k < 4; ++k) out.push_back(S.evaluateInChart(p, k, order));
         }
+        SurfaceJet onlyPosition;  // position(), built twice as well
+        onlyPosition.position = S.position(p);
+        out.push_back(onlyPosition);
+      }
       return out;
     };
     const std::vector<SurfaceJet> base = jets(false), wide = jets(true);
