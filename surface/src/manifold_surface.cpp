@@ -395,6 +395,52 @@ typedef double V4 __attribute__((vector_size(32)));
   }
 }
 
+// Two doubles in one vector, and two ints.
+typedef double V2 __attribute__((vector_size(16)));
+typedef int V2i __attribute__((vector_size(8)));
+
+// The uniform cubic basis (BSplineBasis1D::evaluateT<3>) at u and at v at once, u in lane 0 and v in
+// lane 1: each lane does exactly the scalar operations, so the values are the same bits.
+template <int ORDER>
+[[gnu::always_inline]] inline void cubicBasisPair(const BSplineBasis1D& basis, double u, double v, double* Nu,
+                                                  double* Nv, double* dNu, double* dNv, double* ddNu, double* ddNv,
+                                                  int& iu, int& iv) {
+  const V2 uv{u, v};
+  const V2 lo{-1.0, -1.0}, hi{1.0, 1.0};
+  const V2 c = uv < lo ? lo : (hi < uv ? hi : uv);  // std::clamp(u, -1.0, 1.0), NaN passed through
+  const double ih = basis.ih;
+  const V2 y = (c + 1.0) * ih;
+  const V2i last = V2i{basis.nControl - 3 - 1, basis.nControl - 3 - 1};
+  const V2i t = __builtin_convertvector(y, V2i);  // truncation, as static_cast<int>
+  const V2i span = t < last ? t : last;          // std::min(nSpans - 1, t)
+  iu = span[0];
+  iv = span[1];
+  const V2 x = y - __builtin_convertvector(span, V2);
+  const V2 x2 = x * x, x3 = x2 * x, omx = 1.0 - x;
+  constexpr double sixth = 1.0 / 6.0;
+  const V2 N[4] = {omx * omx * omx * sixth, (3 * x3 - 6 * x2 + 4) * sixth, (-3 * x3 + 3 * x2 + 3 * x + 1) * sixth,
+                   x3 * sixth};
+  for (int a = 0; a < 4; ++a) {
+    Nu[a] = N[a][0];
+    Nv[a] = N[a][1];
+  }
+  if (ORDER >= 1) {
+    const V2 dN[4] = {-0.5 * omx * omx * ih, (1.5 * x2 - 2 * x) * ih, (-1.5 * x2 + x + 0.5) * ih, 0.5 * x2 * ih};
+    for (int a = 0; a < 4; ++a) {
+      dNu[a] = dN[a][0];
+      dNv[a] = dN[a][1];
+    }
+  }
+  if (ORDER >= 2) {
+    const double ih2 = ih * ih;
+    const V2 ddN[4] = {omx * ih2, (3 * x - 2) * ih2, (1 - 3 * x) * ih2, x * ih2};
+    for (int a = 0; a < 4; ++a) {
+      ddNu[a] = ddN[a][0];
+      ddNv[a] = ddN[a][1];
+    }
+  }
+}
+
 // The vector type of an evaluation build, its zero and its (x, y, z) as an Eigen vector.
 template <bool Wide>
 using EvalVec = std::conditional_t<Wide, V4, Eigen::Vector3d>;
@@ -473,8 +519,13 @@ template <int P, bool Wide>
   for (int i = 0; i < nAct; ++i) {
     const Complex w = ws[i];
     const double b = bs[i];
-    const int iu = basis.evaluateT<P>(w.real(), Nu);
-    const int iv = basis.evaluateT<P>(w.imag(), Nv);
+    int iu, iv;
+    if constexpr (Wide && P == 3) {
+      cubicBasisPair<0>(basis, w.real(), w.imag(), Nu, Nv, nullptr, nullptr, nullptr, nullptr, iu, iv);
+    } else {
+      iu = basis.evaluateT<P>(w.real(), Nu);
+      iv = basis.evaluateT<P>(w.imag(), Nv);
+    }
     double e[3];
     patchSum<P, Wide>(CP.data() + 3 * (static_cast<std::size_t>(vs[i]) * m * m), m, deg, iu, iv, Nu, Nv, e);
     n0 += b * e[0];
@@ -538,8 +589,13 @@ template <int P, int ORDER, bool Wide>
   const BSplineBasis1D basis(deg, m);
   double Nu[kMaxDegree + 1], Nv[kMaxDegree + 1], dNu[kMaxDegree + 1], dNv[kMaxDegree + 1], ddNu[kMaxDegree + 1],
       ddNv[kMaxDegree + 1];
-  const int iu = basis.evaluateT<P>(w.real(), Nu, ORDER >= 1 ? dNu : nullptr, ORDER >= 2 ? ddNu : nullptr);
-  const int iv = basis.evaluateT<P>(w.imag(), Nv, ORDER >= 1 ? dNv : nullptr, ORDER >= 2 ? ddNv : nullptr);
+  int iu, iv;
+  if constexpr (Wide && P == 3) {
+    cubicBasisPair<ORDER>(basis, w.real(), w.imag(), Nu, Nv, dNu, dNv, ddNu, ddNv, iu, iv);
+  } else {
+    iu = basis.evaluateT<P>(w.real(), Nu, ORDER >= 1 ? dNu : nullptr, ORDER >= 2 ? ddNu : nullptr);
+    iv = basis.evaluateT<P>(w.imag(), Nv, ORDER >= 1 ? dNv : nullptr, ORDER >= 2 ? ddNv : nullptr);
+  }
   const double* G = CP.data() + 3 * (static_cast<std::size_t>(chart) * m * m);
   PatchValueT<EvalVec<Wide>> Pv;
   if constexpr (!Wide) {
