@@ -441,6 +441,37 @@ template <int ORDER>
   }
 }
 
+// BlendFunction::evaluate (with its derivatives up to ORDER; value() for ORDER 0) of the C^2 blend
+// (k = 2) at four radii at once: each lane does the scalar operations of its branch, in their order, so
+// the values are the same bits; the lanes outside (r0, r1) take 1 or 0 and zero derivatives, as there.
+template <int ORDER>
+[[gnu::always_inline]] inline void blendC2Lanes(const BlendFunction& blend, const V4& r, V4& b, V4& d1, V4& d2) {
+  const double r0 = blend.r0(), r1 = blend.r1();
+  const V4 zero{0.0, 0.0, 0.0, 0.0}, one{1.0, 1.0, 1.0, 1.0};
+  const V4 x = (r - r0) / (r1 - r0);
+  const V4 y = 1.0 - x;
+  // valueAt(x): h at the nearer end, b = 1 - h(x) = h(1 - x).
+  const V4 half{0.5, 0.5, 0.5, 0.5};
+  const V4 yv = x < half ? x : 1.0 - x;
+  const V4 v = (((6.0 * yv - 15.0) * yv + 10.0) * yv) * yv * yv;
+  const V4 inside = x < half ? 1.0 - v : v;
+  // r <= r0: 1; r >= r1: 0 (a NaN r falls through to the formula, as in the scalar code).
+  const auto low = r <= r0, high = r >= r1;
+  b = low ? one : (high ? zero : inside);
+  d1 = zero;
+  d2 = zero;
+  if (ORDER >= 1) {
+    const double c = blend.derivativeConstant(), iw = blend.inverseWidth();
+    // The scalar loop's x^(k-1) and (1-x)^(k-1) for k = 2: 1 * x and 1 * y, exactly x and y.
+    const V4 g1 = -c * (x * x) * (y * y) * iw;
+    d1 = low ? zero : (high ? zero : g1);
+    if (ORDER >= 2) {
+      const V4 g2 = -c * 2 * (x * y) * (1.0 - 2.0 * x) * (iw * iw);
+      d2 = low ? zero : (high ? zero : g2);
+    }
+  }
+}
+
 // The vector type of an evaluation build, its zero and its (x, y, z) as an Eigen vector.
 template <bool Wide>
 using EvalVec = std::conditional_t<Wide, V4, Eigen::Vector3d>;
@@ -711,11 +742,27 @@ template <int P, int ORDER, bool Wide>
     if (a.r >= blend.r1()) continue;
     ++nAct;
   }
-  for (int i = 0; i < nAct; ++i) {
-    Active& a = act[i];
-    a.b1 = 0;
-    a.b2 = 0;
-    a.b = blend.evaluate(a.r, ORDER >= 1 ? &a.b1 : nullptr, ORDER >= 2 ? &a.b2 : nullptr);
+  if constexpr (Wide) {
+    if (blend.k() == 2) {
+      // The default C^2 blend of the (up to four) active charts in the lanes of one vector.
+      V4 r{};
+      for (int i = 0; i < nAct; ++i) r[i] = act[i].r;
+      V4 b, b1, b2;
+      blendC2Lanes<ORDER>(blend, r, b, b1, b2);
+      for (int i = 0; i < nAct; ++i) {
+        act[i].b = b[i];
+        act[i].b1 = b1[i];
+        act[i].b2 = b2[i];
+      }
+    }
+  }
+  if (!Wide || blend.k() != 2) {
+    for (int i = 0; i < nAct; ++i) {
+      Active& a = act[i];
+      a.b1 = 0;
+      a.b2 = 0;
+      a.b = blend.evaluate(a.r, ORDER >= 1 ? &a.b1 : nullptr, ORDER >= 2 ? &a.b2 : nullptr);
+    }
   }
   using Vec = EvalVec<Wide>;
   PatchValueT<Vec> pv[4];

@@ -36,6 +36,9 @@ class BlendFunction {
   int k() const { return k_; }
   double r0() const { return r0_; }
   double r1() const { return r1_; }
+  /// The constants evaluate() uses for a finite k: c = (2k + 1) C(2k, k) and 1 / (r1 - r0).
+  double derivativeConstant() const { return c_; }
+  double inverseWidth() const { return invWidth_; }
   /// b(r), and b'(r), b''(r) when the pointers are non-null.
   double evaluate(double r, double* d1 = nullptr, double* d2 = nullptr) const {
     // Inline (the evaluation calls it per chart); the C^inf blend out of line.
