@@ -730,17 +730,59 @@ template <int P, int ORDER, bool Wide>
   };
   Active act[4];
   int nAct = 0;
-  for (int k = 0; k < 4; ++k) {
-    const CornerMap& c = atlas.corner(p.quad, k);
-    const Complex z = c.cornerCoordinate(p.s, p.t);
-    if (abs2(z) >= c.supportRadiusZ * c.supportRadiusZ) continue;
-    Active& a = act[nAct];
-    a.k = k;
-    a.vertex = c.vertex;
-    a.h = k == baseCorner ? baseH : cornerHolo(c, p.s, p.t);
-    a.r = absFast(a.h.w);
-    if (a.r >= blend.r1()) continue;
-    ++nAct;
+  if constexpr (Wide) {
+    // The four corners' z, |z|^2 and, for the regular ones (exponent 1), w = rotation z and |w|^2 in
+    // the lanes of vectors: per lane cornerCoordinate, abs2 and cornerHolo's complex product (the same
+    // operations: the same bits); the rest per active corner as below.
+    const CornerMap* cm = &atlas.corner(p.quad, 0);
+    V4 ar, ai, br, bi, rr, ri, sup;
+    for (int k = 0; k < 4; ++k) {
+      ar[k] = cm[k].alpha.real();
+      ai[k] = cm[k].alpha.imag();
+      br[k] = cm[k].beta.real();
+      bi[k] = cm[k].beta.imag();
+      rr[k] = cm[k].rotation.real();
+      ri[k] = cm[k].rotation.imag();
+      sup[k] = cm[k].supportRadiusZ;
+    }
+    const V4 zr = ar * p.s - ai * p.t + br, zi = ar * p.t + ai * p.s + bi;
+    const V4 z2 = zr * zr + zi * zi, sup2 = sup * sup;
+    const V4 wr = rr * zr - ri * zi, wi = rr * zi + ri * zr;
+    const V4 w2 = wr * wr + wi * wi;
+    for (int k = 0; k < 4; ++k) {
+      const CornerMap& c = cm[k];
+      if (z2[k] >= sup2[k]) continue;
+      Active& a = act[nAct];
+      a.k = k;
+      a.vertex = c.vertex;
+      if (k == baseCorner) {
+        a.h = baseH;
+        a.r = absFast(a.h.w);
+      } else if (c.exponent != 1.0) {
+        a.h = cornerHoloPower(c, Complex(zr[k], zi[k]));
+        a.r = absFast(a.h.w);
+      } else {
+        a.h.w = Complex(wr[k], wi[k]);
+        a.h.d1 = c.rotation * c.alpha;
+        a.h.d2 = Complex(0, 0);
+        a.r = std::sqrt(w2[k]);
+      }
+      if (a.r >= blend.r1()) continue;
+      ++nAct;
+    }
+  } else {
+    for (int k = 0; k < 4; ++k) {
+      const CornerMap& c = atlas.corner(p.quad, k);
+      const Complex z = c.cornerCoordinate(p.s, p.t);
+      if (abs2(z) >= c.supportRadiusZ * c.supportRadiusZ) continue;
+      Active& a = act[nAct];
+      a.k = k;
+      a.vertex = c.vertex;
+      a.h = k == baseCorner ? baseH : cornerHolo(c, p.s, p.t);
+      a.r = absFast(a.h.w);
+      if (a.r >= blend.r1()) continue;
+      ++nAct;
+    }
   }
   if constexpr (Wide) {
     if (blend.k() == 2) {
