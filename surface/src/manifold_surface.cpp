@@ -61,11 +61,12 @@ struct Chain {
   T x, y, xx, xy, yy;
 };
 
-template <typename T>
-[[gnu::always_inline]] inline Chain<T> chainRule(const Holo& h, const T& fu, const T& fv, const T& fuu, const T& fuv, const T& fvv) {
-  const double ax = h.d1.real(), ay = h.d1.imag();    // dw/dx
-  const double bx = -h.d1.imag(), by = h.d1.real();   // dw/dy = i dw/dx
-  const double cx = h.d2.real(), cy = h.d2.imag();    // d2w/dx2; d2w/dxdy = i d2w/dx2; d2w/dy2 = -d2w/dx2
+// The chain rule on the components of dw/dx = (ax, ay) and d2w/dx2 = (cx, cy): scalars (C = double)
+// or one chart per lane of a vector (C = V4, the AVX2 build), the same expressions.
+template <typename T, typename C>
+[[gnu::always_inline]] inline Chain<T> chainFull(const C& ax, const C& ay, const C& cx, const C& cy, const T& fu,
+                                                 const T& fv, const T& fuu, const T& fuv, const T& fvv) {
+  const C bx = -ay, by = ax;  // dw/dy = i dw/dx; d2w/dxdy = i d2w/dx2; d2w/dy2 = -d2w/dx2
   Chain<T> r;
   r.x = fu * ax + fv * ay;
   r.y = fu * bx + fv * by;
@@ -75,11 +76,11 @@ template <typename T>
   return r;
 }
 
-// chainRule when d2w/dzeta2 = 0 (w affine in the base coordinates).
-template <typename T>
-[[gnu::always_inline]] inline Chain<T> chainRuleAffine(const Holo& h, const T& fu, const T& fv, const T& fuu, const T& fuv, const T& fvv) {
-  const double ax = h.d1.real(), ay = h.d1.imag();
-  const double bx = -h.d1.imag(), by = h.d1.real();
+// chainFull when d2w/dzeta2 = 0 (w affine in the base coordinates).
+template <typename T, typename C>
+[[gnu::always_inline]] inline Chain<T> chainAffine(const C& ax, const C& ay, const T& fu, const T& fv, const T& fuu,
+                                                   const T& fuv, const T& fvv) {
+  const C bx = -ay, by = ax;
   Chain<T> r;
   r.x = fu * ax + fv * ay;
   r.y = fu * bx + fv * by;
@@ -87,6 +88,16 @@ template <typename T>
   r.xy = fuu * (ax * bx) + fuv * (ax * by + ay * bx) + fvv * (ay * by);
   r.yy = fuu * (bx * bx) + fuv * (2 * bx * by) + fvv * (by * by);
   return r;
+}
+
+template <typename T>
+[[gnu::always_inline]] inline Chain<T> chainRule(const Holo& h, const T& fu, const T& fv, const T& fuu, const T& fuv, const T& fvv) {
+  return chainFull<T, double>(h.d1.real(), h.d1.imag(), h.d2.real(), h.d2.imag(), fu, fv, fuu, fuv, fvv);
+}
+
+template <typename T>
+[[gnu::always_inline]] inline Chain<T> chainRuleAffine(const Holo& h, const T& fu, const T& fv, const T& fuu, const T& fuv, const T& fvv) {
+  return chainAffine<T, double>(h.d1.real(), h.d1.imag(), fu, fv, fuu, fuv, fvv);
 }
 
 }  // namespace
@@ -749,6 +760,8 @@ template <int P, int ORDER, bool Wide>
     const V4 z2 = zr * zr + zi * zi, sup2 = sup * sup;
     const V4 wr = rr * zr - ri * zi, wi = rr * zi + ri * zr;
     const V4 w2 = wr * wr + wi * wi;
+    V4 rad;  // |w| (absFast), all four lanes at once
+    for (int k = 0; k < 4; ++k) rad[k] = std::sqrt(w2[k]);
     for (int k = 0; k < 4; ++k) {
       const CornerMap& c = cm[k];
       if (z2[k] >= sup2[k]) continue;
@@ -765,7 +778,7 @@ template <int P, int ORDER, bool Wide>
         a.h.w = Complex(wr[k], wi[k]);
         a.h.d1 = c.rotation * c.alpha;
         a.h.d2 = Complex(0, 0);
-        a.r = std::sqrt(w2[k]);
+        a.r = rad[k];
       }
       if (a.r >= blend.r1()) continue;
       ++nAct;
@@ -811,6 +824,60 @@ template <int P, int ORDER, bool Wide>
   for (int i = 0; i < nAct; ++i)
     if (act[i].b != 0.0) pv[i] = evaluatePatchT<P, ORDER, Wide>(CP, act[i].vertex, deg, m, act[i].h.w);
 
+  // The AVX2 build, second order: the charts' w derivatives in the base coordinates, their blends'
+  // gradients and Hessians and the blends' chain rule, one chart per lane (each lane the scalar
+  // operations of the loop below, selecting its branch's result: the same bits).
+  [[maybe_unused]] V4 ld1r, ld1i, ld2r, ld2i, lcx, lcy, lcxx, lcxy, lcyy;
+  if constexpr (Wide && ORDER == 2) {
+    V4 d1r{}, d1i{}, d2r{}, d2i{}, wu{}, wv{}, r{}, b1{}, b2{};
+    typedef long long V4m __attribute__((vector_size(32)));
+    V4m isBase{};
+    for (int i = 0; i < nAct; ++i) {
+      d1r[i] = act[i].h.d1.real();
+      d1i[i] = act[i].h.d1.imag();
+      d2r[i] = act[i].h.d2.real();
+      d2i[i] = act[i].h.d2.imag();
+      wu[i] = act[i].h.w.real();
+      wv[i] = act[i].h.w.imag();
+      r[i] = act[i].r;
+      b1[i] = act[i].b1;
+      b2[i] = act[i].b2;
+      isBase[i] = act[i].k == baseCorner ? -1 : 0;
+    }
+    const V4 zero{0.0, 0.0, 0.0, 0.0}, one{1.0, 1.0, 1.0, 1.0};
+    if (baseCorner >= 0) {
+      // d1 = h.d1 iA, d2 = h.d2 iA2 - h.d1 BiA3 (complex products: re = a.re b.re - a.im b.im,
+      // im = a.re b.im + a.im b.re); the base corner's own chart: d1 = 1, d2 = 0.
+      const V4 t1r = d1r * iA.real() - d1i * iA.imag(), t1i = d1r * iA.imag() + d1i * iA.real();
+      const V4 p2r = d2r * iA2.real() - d2i * iA2.imag(), p2i = d2r * iA2.imag() + d2i * iA2.real();
+      const V4 p1r = d1r * BiA3.real() - d1i * BiA3.imag(), p1i = d1r * BiA3.imag() + d1i * BiA3.real();
+      const V4 t2r = p2r - p1r, t2i = p2i - p1i;
+      d1r = isBase ? one : t1r;
+      d1i = isBase ? zero : t1i;
+      d2r = isBase ? zero : t2r;
+      d2i = isBase ? zero : t2i;
+    }
+    // Blend b(|w|): gradient and Hessian in (u, v), zero unless r > 0 and b' or b'' is non-zero.
+    const V4 ir = 1.0 / r, cu = wu * ir, cv = wv * ir;
+    const V4 t = b1 * ir;
+    const auto grad = (r > 0.0) & ((b1 != 0.0) | (b2 != 0.0));
+    const V4 bu = grad ? b1 * cu : zero, bv = grad ? b1 * cv : zero;
+    const V4 buu = grad ? b2 * cu * cu + t * cv * cv : zero, buv = grad ? (b2 - t) * cu * cv : zero;
+    const V4 bvv = grad ? b2 * cv * cv + t * cu * cu : zero;
+    const Chain<V4> full = chainFull<V4, V4>(d1r, d1i, d2r, d2i, bu, bv, buu, buv, bvv);
+    const Chain<V4> affine = chainAffine<V4, V4>(d1r, d1i, bu, bv, buu, buv, bvv);
+    const auto isAffine = (d2r == 0.0) & (d2i == 0.0);
+    lcx = isBase ? bu : (isAffine ? affine.x : full.x);
+    lcy = isBase ? bv : (isAffine ? affine.y : full.y);
+    lcxx = isBase ? buu : (isAffine ? affine.xx : full.xx);
+    lcxy = isBase ? buv : (isAffine ? affine.xy : full.xy);
+    lcyy = isBase ? bvv : (isAffine ? affine.yy : full.yy);
+    ld1r = d1r;
+    ld1i = d1i;
+    ld2r = d2r;
+    ld2i = d2i;
+  }
+
   Vec N;
   setZero(N);
   Vec Nx = N, Ny = N, Nxx = N, Nxy = N, Nyy = N;
@@ -820,6 +887,33 @@ template <int P, int ORDER, bool Wide>
     Holo h = act[i].h;
     const double r = act[i].r, b = act[i].b, b1 = act[i].b1, b2 = act[i].b2;
     if (b == 0.0) continue;
+    const PatchValueT<Vec>& Pv = pv[i];
+    if constexpr (Wide && ORDER == 2) {
+      h.d1 = Complex(ld1r[i], ld1i[i]);
+      h.d2 = Complex(ld2r[i], ld2i[i]);
+      N += b * Pv.E;
+      D += b;
+      const Chain<double> cb{lcx[i], lcy[i], lcxx[i], lcxy[i], lcyy[i]};
+      Chain<Vec> ce;
+      if (k == baseCorner) {
+        ce = Chain<Vec>{Pv.Eu, Pv.Ev, Pv.Euu, Pv.Euv, Pv.Evv};
+      } else if (h.d2.real() == 0.0 && h.d2.imag() == 0.0) {
+        ce = chainRuleAffine<Vec>(h, Pv.Eu, Pv.Ev, Pv.Euu, Pv.Euv, Pv.Evv);
+      } else {
+        ce = chainRule<Vec>(h, Pv.Eu, Pv.Ev, Pv.Euu, Pv.Euv, Pv.Evv);
+      }
+      Nx += cb.x * Pv.E + b * ce.x;
+      Ny += cb.y * Pv.E + b * ce.y;
+      Dx += cb.x;
+      Dy += cb.y;
+      Nxx += cb.xx * Pv.E + 2 * cb.x * ce.x + b * ce.xx;
+      Nxy += cb.xy * Pv.E + cb.x * ce.y + cb.y * ce.x + b * ce.xy;
+      Nyy += cb.yy * Pv.E + 2 * cb.y * ce.y + b * ce.yy;
+      Dxx += cb.xx;
+      Dxy += cb.xy;
+      Dyy += cb.yy;
+      continue;
+    }
     // Derivatives of w w.r.t. the base coordinate.
     if (baseCorner == k) {
       h.d1 = Complex(1, 0);
@@ -830,7 +924,6 @@ template <int P, int ORDER, bool Wide>
       h.d1 = d1;
       h.d2 = d2;
     }
-    const PatchValueT<Vec>& Pv = pv[i];
     N += b * Pv.E;
     D += b;
     if (ORDER == 0) continue;
