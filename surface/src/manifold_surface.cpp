@@ -386,8 +386,8 @@ ControlPoints ManifoldSurface::defaultControlPoints(const Eigen::MatrixX3d& V) c
 
 namespace {
 
-// Four doubles in one vector (GCC's vector extension): one AVX register in the AVX2 build, two SSE
-// registers in the baseline one; the same per-lane arithmetic in both.
+// Four doubles in one vector (GCC's vector extension): one AVX register. Used by the AVX2 build only:
+// in the baseline one a vector takes two SSE registers, and the evaluation ran 2.8x slower.
 typedef double V4 __attribute__((vector_size(32)));
 
 // The control point (x, y, z) at g in lanes 0-2. `more`: another control point follows in the same
