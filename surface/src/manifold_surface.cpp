@@ -674,38 +674,38 @@ template <int P, int ORDER, bool Wide>
     Pv.Evv = Eigen::Vector3d(Evv[0], Evv[1], Evv[2]);
     return Pv;
   } else {
-  // One control point (x, y, z) per vector of four lanes (the fourth ignored): lane c does exactly the
-  // scalar sums r[c] += N[b] g[c], then E[c] += N[a] r[c], in the same order, so the results keep their
-  // bits, while the AVX2 build does the three coordinates in one instruction.
-  V4 E{}, Eu{}, Ev{}, Euu{}, Euv{}, Evv{};
-  for (int a = 0; a <= d; ++a) {
-    const double* row = G + 3 * ((iu + a) * m + iv);
-    V4 r0{}, r1{}, r2{};
-    for (int b = 0; b <= d; ++b) {
-      V4 g;
-      loadPoint(row + 3 * b, b < d, b > 0, g);
-      r0 += Nv[b] * g;
-      if (ORDER >= 1) r1 += dNv[b] * g;
-      if (ORDER >= 2) r2 += ddNv[b] * g;
+    // One control point (x, y, z) per vector of four lanes (the fourth ignored): lane c does exactly the
+    // scalar sums r[c] += N[b] g[c], then E[c] += N[a] r[c], in the same order, so the results keep their
+    // bits, while the AVX2 build does the three coordinates in one instruction.
+    V4 E{}, Eu{}, Ev{}, Euu{}, Euv{}, Evv{};
+    for (int a = 0; a <= d; ++a) {
+      const double* row = G + 3 * ((iu + a) * m + iv);
+      V4 r0{}, r1{}, r2{};
+      for (int b = 0; b <= d; ++b) {
+        V4 g;
+        loadPoint(row + 3 * b, b < d, b > 0, g);
+        r0 += Nv[b] * g;
+        if (ORDER >= 1) r1 += dNv[b] * g;
+        if (ORDER >= 2) r2 += ddNv[b] * g;
+      }
+      E += Nu[a] * r0;
+      if (ORDER >= 1) {
+        Eu += dNu[a] * r0;
+        Ev += Nu[a] * r1;
+      }
+      if (ORDER >= 2) {
+        Euu += ddNu[a] * r0;
+        Euv += dNu[a] * r1;
+        Evv += Nu[a] * r2;
+      }
     }
-    E += Nu[a] * r0;
-    if (ORDER >= 1) {
-      Eu += dNu[a] * r0;
-      Ev += Nu[a] * r1;
-    }
-    if (ORDER >= 2) {
-      Euu += ddNu[a] * r0;
-      Euv += dNu[a] * r1;
-      Evv += Nu[a] * r2;
-    }
-  }
-  Pv.E = E;
-  Pv.Eu = Eu;
-  Pv.Ev = Ev;
-  Pv.Euu = Euu;
-  Pv.Euv = Euv;
-  Pv.Evv = Evv;
-  return Pv;
+    Pv.E = E;
+    Pv.Eu = Eu;
+    Pv.Ev = Ev;
+    Pv.Euu = Euu;
+    Pv.Euv = Euv;
+    Pv.Evv = Evv;
+    return Pv;
   }
 }
 #pragma GCC diagnostic pop
@@ -827,9 +827,9 @@ template <int P, int ORDER, bool Wide>
   // The AVX2 build, second order: the charts' w derivatives in the base coordinates, their blends'
   // gradients and Hessians and the blends' chain rule, one chart per lane (each lane the scalar
   // operations of the loop below, selecting its branch's result: the same bits).
-  [[maybe_unused]] V4 ld1r, ld1i, ld2r, ld2i, lcx, lcy, lcxx, lcxy, lcyy;
+  [[maybe_unused]] V4 d1r{}, d1i{}, d2r{}, d2i{}, lcx, lcy, lcxx, lcxy, lcyy;
   if constexpr (Wide && ORDER == 2) {
-    V4 d1r{}, d1i{}, d2r{}, d2i{}, wu{}, wv{}, r{}, b1{}, b2{};
+    V4 wu{}, wv{}, r{}, b1{}, b2{};
     typedef long long V4m __attribute__((vector_size(32)));
     V4m isBase{};
     for (int i = 0; i < nAct; ++i) {
@@ -872,10 +872,6 @@ template <int P, int ORDER, bool Wide>
     lcxx = isBase ? buu : (isAffine ? affine.xx : full.xx);
     lcxy = isBase ? buv : (isAffine ? affine.xy : full.xy);
     lcyy = isBase ? bvv : (isAffine ? affine.yy : full.yy);
-    ld1r = d1r;
-    ld1i = d1i;
-    ld2r = d2r;
-    ld2i = d2i;
   }
 
   Vec N;
@@ -888,34 +884,11 @@ template <int P, int ORDER, bool Wide>
     const double r = act[i].r, b = act[i].b, b1 = act[i].b1, b2 = act[i].b2;
     if (b == 0.0) continue;
     const PatchValueT<Vec>& Pv = pv[i];
+    // Derivatives of w w.r.t. the base coordinate (the AVX2 build's second order: from the lanes).
     if constexpr (Wide && ORDER == 2) {
-      h.d1 = Complex(ld1r[i], ld1i[i]);
-      h.d2 = Complex(ld2r[i], ld2i[i]);
-      N += b * Pv.E;
-      D += b;
-      const Chain<double> cb{lcx[i], lcy[i], lcxx[i], lcxy[i], lcyy[i]};
-      Chain<Vec> ce;
-      if (k == baseCorner) {
-        ce = Chain<Vec>{Pv.Eu, Pv.Ev, Pv.Euu, Pv.Euv, Pv.Evv};
-      } else if (h.d2.real() == 0.0 && h.d2.imag() == 0.0) {
-        ce = chainRuleAffine<Vec>(h, Pv.Eu, Pv.Ev, Pv.Euu, Pv.Euv, Pv.Evv);
-      } else {
-        ce = chainRule<Vec>(h, Pv.Eu, Pv.Ev, Pv.Euu, Pv.Euv, Pv.Evv);
-      }
-      Nx += cb.x * Pv.E + b * ce.x;
-      Ny += cb.y * Pv.E + b * ce.y;
-      Dx += cb.x;
-      Dy += cb.y;
-      Nxx += cb.xx * Pv.E + 2 * cb.x * ce.x + b * ce.xx;
-      Nxy += cb.xy * Pv.E + cb.x * ce.y + cb.y * ce.x + b * ce.xy;
-      Nyy += cb.yy * Pv.E + 2 * cb.y * ce.y + b * ce.yy;
-      Dxx += cb.xx;
-      Dxy += cb.xy;
-      Dyy += cb.yy;
-      continue;
-    }
-    // Derivatives of w w.r.t. the base coordinate.
-    if (baseCorner == k) {
+      h.d1 = Complex(d1r[i], d1i[i]);
+      h.d2 = Complex(d2r[i], d2i[i]);
+    } else if (baseCorner == k) {
       h.d1 = Complex(1, 0);
       h.d2 = Complex(0, 0);
     } else if (baseCorner >= 0 && ORDER >= 1) {
@@ -927,42 +900,48 @@ template <int P, int ORDER, bool Wide>
     N += b * Pv.E;
     D += b;
     if (ORDER == 0) continue;
-    // Blend b(|w|): gradient and Hessian in (u, v).
-    double bu = 0, bv = 0, buu = 0, buv = 0, bvv = 0;
-    if (r > 0 && (b1 != 0 || b2 != 0)) {
-      const double u = h.w.real(), v = h.w.imag();
-      const double ir = 1.0 / r, cu = u * ir, cv = v * ir;  // unit radial direction
-      bu = b1 * cu;
-      bv = b1 * cv;
-      if (ORDER >= 2) {
-        const double t = b1 * ir;  // b'(r) / r: the tangential curvature term
-        buu = b2 * cu * cu + t * cv * cv;
-        buv = (b2 - t) * cu * cv;
-        bvv = b2 * cv * cv + t * cu * cu;
-      }
-    }
-    if (ORDER == 1) {
-      const double ax = h.d1.real(), ay = h.d1.imag();
-      const double bx = -ay, by = ax;
-      const double cbx = bu * ax + bv * ay, cby = bu * bx + bv * by;
-      Nx += cbx * Pv.E + b * (Pv.Eu * ax + Pv.Ev * ay);
-      Ny += cby * Pv.E + b * (Pv.Eu * bx + Pv.Ev * by);
-      Dx += cbx;
-      Dy += cby;
-      continue;
-    }
+    // The blend's chain rule: from the lanes, or per chart from its gradient and Hessian in (u, v).
     Chain<double> cb;
-    Chain<Vec> ce;
-    if (k == baseCorner) {  // derivatives already w.r.t. the base coordinates
-      cb = Chain<double>{bu, bv, buu, buv, bvv};
-      ce = Chain<Vec>{Pv.Eu, Pv.Ev, Pv.Euu, Pv.Euv, Pv.Evv};
-    } else if (h.d2.real() == 0.0 && h.d2.imag() == 0.0) {  // w affine in the base coordinates
-      cb = chainRuleAffine<double>(h, bu, bv, buu, buv, bvv);
-      ce = chainRuleAffine<Vec>(h, Pv.Eu, Pv.Ev, Pv.Euu, Pv.Euv, Pv.Evv);
+    if constexpr (Wide && ORDER == 2) {
+      cb = Chain<double>{lcx[i], lcy[i], lcxx[i], lcxy[i], lcyy[i]};
     } else {
-      cb = chainRule<double>(h, bu, bv, buu, buv, bvv);
-      ce = chainRule<Vec>(h, Pv.Eu, Pv.Ev, Pv.Euu, Pv.Euv, Pv.Evv);
+      double bu = 0, bv = 0, buu = 0, buv = 0, bvv = 0;
+      if (r > 0 && (b1 != 0 || b2 != 0)) {
+        const double u = h.w.real(), v = h.w.imag();
+        const double ir = 1.0 / r, cu = u * ir, cv = v * ir;  // unit radial direction
+        bu = b1 * cu;
+        bv = b1 * cv;
+        if (ORDER >= 2) {
+          const double t = b1 * ir;  // b'(r) / r: the tangential curvature term
+          buu = b2 * cu * cu + t * cv * cv;
+          buv = (b2 - t) * cu * cv;
+          bvv = b2 * cv * cv + t * cu * cu;
+        }
+      }
+      if (ORDER == 1) {
+        const double ax = h.d1.real(), ay = h.d1.imag();
+        const double bx = -ay, by = ax;
+        const double cbx = bu * ax + bv * ay, cby = bu * bx + bv * by;
+        Nx += cbx * Pv.E + b * (Pv.Eu * ax + Pv.Ev * ay);
+        Ny += cby * Pv.E + b * (Pv.Eu * bx + Pv.Ev * by);
+        Dx += cbx;
+        Dy += cby;
+        continue;
+      }
+      if (k == baseCorner)  // derivatives already w.r.t. the base coordinates
+        cb = Chain<double>{bu, bv, buu, buv, bvv};
+      else if (h.d2.real() == 0.0 && h.d2.imag() == 0.0)  // w affine in the base coordinates
+        cb = chainRuleAffine<double>(h, bu, bv, buu, buv, bvv);
+      else
+        cb = chainRule<double>(h, bu, bv, buu, buv, bvv);
     }
+    Chain<Vec> ce;
+    if (k == baseCorner)
+      ce = Chain<Vec>{Pv.Eu, Pv.Ev, Pv.Euu, Pv.Euv, Pv.Evv};
+    else if (h.d2.real() == 0.0 && h.d2.imag() == 0.0)
+      ce = chainRuleAffine<Vec>(h, Pv.Eu, Pv.Ev, Pv.Euu, Pv.Euv, Pv.Evv);
+    else
+      ce = chainRule<Vec>(h, Pv.Eu, Pv.Ev, Pv.Euu, Pv.Euv, Pv.Evv);
     Nx += cb.x * Pv.E + b * ce.x;
     Ny += cb.y * Pv.E + b * ce.y;
     Dx += cb.x;
