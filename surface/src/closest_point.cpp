@@ -9,6 +9,7 @@
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <array>
+#include <atomic>
 #include <cmath>
 #include <limits>
 #include <mutex>
@@ -489,23 +490,20 @@ struct SurfaceQuery::Impl {
           Sd = J.position + J.du * e[0] + J.dv * e[1] +
                0.5 * (J.duu * (e[0] * e[0]) + 2.0 * J.duv * (e[0] * e[1]) + J.dvv * (e[1] * e[1]));
         };
-        for (int mi = 0; mi < 2; ++mi) {
-          model(d);
-          const Eigen::Vector3d rt = Sd - x;
-          const Eigen::Vector2d gt(Du.dot(rt), Dv.dot(rt));
-          const double h00 = Du.dot(Du) + J.duu.dot(rt), h01 = Du.dot(Dv) + J.duv.dot(rt),
-                       h11 = Dv.dot(Dv) + J.dvv.dot(rt);
-          const double det = h00 * h11 - h01 * h01;
-          if (!(det > 0 && h00 > 0)) break;
+        // One Newton correction on the model: the plain step misses the model's minimiser by O(|d|^2),
+        // the corrected one by O(|d|^4), below the model's own O(|d|^3) error. (A second correction,
+        // taken until the twenty-eighth session, changed no query's iteration count on the benchmark
+        // and cost ~9% of a warm query: docs/benchmarks.md.)
+        model(d);
+        const Eigen::Vector3d rt = Sd - x;
+        const Eigen::Vector2d gt(Du.dot(rt), Dv.dot(rt));
+        const double h00 = Du.dot(Du) + J.duu.dot(rt), h01 = Du.dot(Dv) + J.duv.dot(rt), h11 = Dv.dot(Dv) + J.dvv.dot(rt);
+        const double det = h00 * h11 - h01 * h01;
+        if (det > 0 && h00 > 0) {
           const Eigen::Vector2d dn = d - Eigen::Vector2d(h11 * gt[0] - h01 * gt[1], h00 * gt[1] - h01 * gt[0]) / det;
-          // Model step far from Newton's: keep Newton's. (Squared: no square root on this chain.)
+          // A model step far from Newton's is dropped for Newton's. (Squared: no square root on this chain.)
           const double half = 0.5 * len + 1e-300;
-          if (!dn.allFinite() || (dn - step).squaredNorm() > half * half) break;
-          // Newton on the model converges quadratically: after a correction of c (chart units) the
-          // next one is ~c^2, below 1e-18 once c < 1e-9 (the final steps of a warm query).
-          const bool settled = (dn - d).squaredNorm() < 1e-18;
-          d = dn;
-          if (settled) break;
+          if (dn.allFinite() && (dn - step).squaredNorm() <= half * half) d = dn;
         }
         step = d;
         // The foot error left after this step is ~ |S'''| |step|^3: stop after a step of 1e-5 of the
@@ -1068,7 +1066,20 @@ namespace {
 // Throws InvalidInput unless `seed` is a valid seed of S: its foot in range and, with a model, the
 // model's chart a corner of the foot's quad, its coordinate inside the chart and all values finite.
 // `row` >= 0 names the batch row.
+// Whether checkSeedModel passes `seed` (no message built).
+inline bool seedModelValid(const ManifoldSurface& S, const FootModel& seed) {
+  const SurfacePoint& p = seed.foot;
+  if (!p.valid() || p.quad >= S.nQuads()) return false;
+  if (!seed.hasModel()) return true;
+  const ChartAtlas& atlas = S.atlas();
+  bool corner = false;
+  for (int k = 0; k < 4; ++k) corner = corner || atlas.corner(p.quad, k).vertex == seed.chart;
+  return corner && seed.w.allFinite() && seed.position.allFinite() && seed.du.allFinite() && seed.dv.allFinite() &&
+         seed.duu.allFinite() && seed.duv.allFinite() && seed.dvv.allFinite() && seed.w.norm() < 1;
+}
+
 void checkSeedModel(const ManifoldSurface& S, const FootModel& seed, long row) {
+  if (seedModelValid(S, seed)) return;
   // The row's name is built only for a message (once per row, it cost ~5% of a warm model query).
   const auto where = [row] { return row >= 0 ? "closest point: seed " + std::to_string(row) : std::string("closest point: seed"); };
   const SurfacePoint& p = seed.foot;
@@ -1212,18 +1223,38 @@ std::vector<ClosestPoint> SurfaceQuery::closestPointsFrom(const Eigen::Ref<const
                                                           const std::vector<FootModel>& seeds, int threads,
                                                           std::vector<FootModel>* models) const {
   checkSeededBatch(X, seeds);
-  for (std::size_t i = 0; i < seeds.size(); ++i) checkSeedModel(impl_->surface, seeds[i], static_cast<long>(i));
+  const ManifoldSurface& S = impl_->surface;
   const int n = static_cast<int>(X.rows());
+  // With the answers' models wanted, every seed is checked before any model is written (`models` may
+  // be the seeds' own vector). Without, each row checks its seed as it runs (one pass over the seeds
+  // instead of two, ~3% of a warm query), skips a bad one, and the lowest bad row is named after the
+  // batch, as by the check before it; nothing of the caller's is written either way.
+  if (models)
+    for (std::size_t i = 0; i < seeds.size(); ++i) checkSeedModel(S, seeds[i], static_cast<long>(i));
   std::vector<ClosestPoint> out(n);
-  // `models` may be the seeds' own vector: each row reads its seed before its answer's model
-  // replaces it, and no row reads another's.
   if (models && models != &seeds) models->resize(n);
+  std::atomic<int> firstBad{n};
   runParallel(threads, n, [&](int begin, int end) {
     for (int i = begin; i < end; ++i) {
-      const FootModel seed = seeds[i];  // a copy: (*models)[i] may be seeds[i]
-      out[i] = impl_->fromSeed(X.row(i).transpose(), seed, models ? &(*models)[i] : nullptr);
+      if (!models) {
+        if (!seedModelValid(S, seeds[i])) {
+          int b = firstBad.load();
+          while (i < b && !firstBad.compare_exchange_weak(b, i)) {
+          }
+          continue;
+        }
+        out[i] = impl_->fromSeed(X.row(i).transpose(), seeds[i], nullptr);
+      } else if (models == &seeds) {
+        // Each row reads its seed before its answer's model replaces it, and no row reads another's.
+        const FootModel seed = seeds[i];
+        out[i] = impl_->fromSeed(X.row(i).transpose(), seed, &(*models)[i]);
+      } else {
+        out[i] = impl_->fromSeed(X.row(i).transpose(), seeds[i], &(*models)[i]);
+      }
     }
   });
+  const int bad = firstBad.load();
+  if (bad < n) checkSeedModel(S, seeds[bad], bad);
   return out;
 }
 
