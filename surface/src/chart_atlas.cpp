@@ -136,24 +136,16 @@ SurfacePoint ChartAtlas::fromChart(int v, Complex w) const {
       re = re < 0 ? -absFast(w) : absFast(w);
       im = 0;
     }
-    int j;
-    if (re > 0 && im >= 0) j = 0;
-    else if (re <= 0 && im > 0) j = 1;
-    else if (re < 0 && im <= 0) j = 2;
-    else if (re >= 0 && im < 0) j = 3;
-    else j = 0;  // w = 0
-    if (j > n - 1) j = n - 1;
-    Complex z;  // w * exp(-i j pi / 2)
-    switch (j) {
-      case 0: z = Complex(re, im); break;
-      case 1: z = Complex(im, -re); break;
-      case 2: z = Complex(-re, -im); break;
-      default: z = Complex(-im, re); break;
-    }
+    // The four sector tests exclude each other (none holds at w = 0 or NaN: j = 0). Without branches:
+    // Newton iterates land in random sectors.
+    const int in1 = re <= 0 && im > 0, in2 = re < 0 && im <= 0, in3 = re >= 0 && im < 0;
+    const int j = std::min(in1 + 2 * in2 + 3 * in3, n - 1);
+    const double zr[4] = {re, im, -re, -im}, zi[4] = {im, -re, -im, re};  // w * exp(-i j pi / 2)
+    Complex z(zr[j], zi[j]);
     z = Complex(std::max(z.real(), 0.0), std::max(z.imag(), 0.0));
     const int q = info.quads[j];
     const CornerMap& c = corner(q, info.corners[j]);
-    const Complex st = (z - c.beta) / c.alpha;
+    const Complex st = c.quadCoordinate(z);
     return SurfacePoint{q, std::clamp(st.real(), 0.0, 1.0), std::clamp(st.imag(), 0.0, 1.0)};
   }
   double arg = std::atan2(w.imag(), w.real());
@@ -172,7 +164,7 @@ SurfacePoint ChartAtlas::fromChart(int v, Complex w) const {
   const double local = std::clamp(arg - sectorAngle * j, 0.0, sectorAngle);
   const Complex z = (r == 0) ? Complex(0, 0)
                              : std::polar(std::pow(r, 1.0 / c.exponent), local / c.exponent);
-  const Complex st = (z - c.beta) / c.alpha;
+  const Complex st = c.quadCoordinate(z);
   return SurfacePoint{q, std::clamp(st.real(), 0.0, 1.0), std::clamp(st.imag(), 0.0, 1.0)};
 }
 

@@ -1066,6 +1066,16 @@ namespace {
 // Throws InvalidInput unless `seed` is a valid seed of S: its foot in range and, with a model, the
 // model's chart a corner of the foot's quad, its coordinate inside the chart and all values finite.
 // `row` >= 0 names the batch row.
+// Whether every value of a model is finite: v * 0 is 0 for a finite v and NaN for an infinite or NaN
+// one, so the sum is 0 exactly when all are finite (no branch per value; Eigen's allFinite was a call
+// per vector here, 2% of a warm model query).
+inline bool modelFinite(const FootModel& m) {
+  double z = m.w[0] * 0.0 + m.w[1] * 0.0;
+  for (const Eigen::Vector3d* v : {&m.position, &m.du, &m.dv, &m.duu, &m.duv, &m.dvv})
+    z += (*v)[0] * 0.0 + (*v)[1] * 0.0 + (*v)[2] * 0.0;
+  return z == 0;
+}
+
 // Whether checkSeedModel passes `seed` (no message built).
 inline bool seedModelValid(const ManifoldSurface& S, const FootModel& seed) {
   const SurfacePoint& p = seed.foot;
@@ -1074,8 +1084,7 @@ inline bool seedModelValid(const ManifoldSurface& S, const FootModel& seed) {
   const ChartAtlas& atlas = S.atlas();
   bool corner = false;
   for (int k = 0; k < 4; ++k) corner = corner || atlas.corner(p.quad, k).vertex == seed.chart;
-  return corner && seed.w.allFinite() && seed.position.allFinite() && seed.du.allFinite() && seed.dv.allFinite() &&
-         seed.duu.allFinite() && seed.duv.allFinite() && seed.dvv.allFinite() && seed.w.norm() < 1;
+  return corner && modelFinite(seed) && seed.w.norm() < 1;
 }
 
 void checkSeedModel(const ManifoldSurface& S, const FootModel& seed, long row) {
@@ -1090,9 +1099,7 @@ void checkSeedModel(const ManifoldSurface& S, const FootModel& seed, long row) {
   bool corner = false;
   for (int k = 0; k < 4; ++k) corner = corner || atlas.corner(p.quad, k).vertex == seed.chart;
   if (!corner) CARPUS_THROW_INPUT(where(), ": its model names chart ", seed.chart, ", not a corner of quad ", p.quad);
-  const bool finite = seed.w.allFinite() && seed.position.allFinite() && seed.du.allFinite() && seed.dv.allFinite() &&
-                      seed.duu.allFinite() && seed.duv.allFinite() && seed.dvv.allFinite();
-  if (!finite) CARPUS_THROW_INPUT(where(), ": its model has a non-finite value");
+  if (!modelFinite(seed)) CARPUS_THROW_INPUT(where(), ": its model has a non-finite value");
   if (!(seed.w.norm() < 1)) CARPUS_THROW_INPUT(where(), ": its model's chart coordinate lies outside the chart (|w| >= 1)");
 }
 }  // namespace

@@ -668,3 +668,36 @@ TEST(ClosestPoint, InconsistentFootModelsAreRejectedNamingTheRow) {
   EXPECT_NO_THROW(Q.closestPointFrom(X.row(1).transpose(), m));
   EXPECT_THROW(Q.closestPointsFrom(X.topRows(1), models, 1), InvalidInput);  // 1 point, 2 seeds
 }
+
+// A warm model batch without model output checks each seed as its row runs: over several chunks and
+// threads it still names the lowest bad row, and with model output nothing is written before the throw.
+TEST(ClosestPoint, BadFootModelInALargeBatchNamesTheLowestRow) {
+  const ManifoldSurface S = makeSurface(genus1Mesh());
+  const SurfaceQuery Q(S);
+  const int n = 3000;  // six chunks of 512 rows
+  Eigen::MatrixX3d X(n, 3);
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> u(-2, 2);
+  for (int i = 0; i < n; ++i) X.row(i) = Eigen::RowVector3d(u(rng), u(rng), u(rng)) * 3.0;
+  std::vector<FootModel> models;
+  Q.closestPoints(X, 1, &models);
+  std::vector<FootModel> seeds = models;
+  seeds[2900].w = Eigen::Vector2d(1.5, 0);
+  seeds[1100].foot.quad = S.nQuads() + 1;
+  seeds[2000].position[1] = std::numeric_limits<double>::infinity();
+  for (int threads : {1, 2}) {
+    EXPECT_THAT([&] { Q.closestPointsFrom(X, seeds, threads); },
+                testing::ThrowsMessage<InvalidInput>(HasSubstr("seed 1100 is invalid")))
+        << threads << " threads";
+    std::vector<FootModel> out(n);
+    EXPECT_THAT([&] { Q.closestPointsFrom(X, seeds, threads, &out); },
+                testing::ThrowsMessage<InvalidInput>(HasSubstr("seed 1100 is invalid")));
+    for (const FootModel& m : out) ASSERT_FALSE(m.hasModel() || m.foot.valid()) << "written before the throw";
+  }
+  // The good rows alone give the answers of the unchecked path.
+  seeds = models;
+  const auto a = Q.closestPointsFrom(X, seeds, 2);
+  std::vector<FootModel> again;
+  const auto b = Q.closestPointsFrom(X, seeds, 1, &again);
+  for (int i = 0; i < n; ++i) ASSERT_EQ(a[i].distance, b[i].distance) << i;
+}

@@ -113,6 +113,12 @@ struct CornerMap {
   Complex cornerCoordinate(double s, double t) const {
     return Complex(alpha.real() * s - alpha.imag() * t + beta.real(), alpha.real() * t + alpha.imag() * s + beta.imag());
   }
+  /// (s + i t) at corner coordinate z: (z - beta) / alpha, computed as (z - beta) conj(alpha), which
+  /// gives the division's bits (alpha is 1, -i, -1 or i) without its latency.
+  Complex quadCoordinate(Complex z) const {
+    const double a = z.real() - beta.real(), b = z.imag() - beta.imag();
+    return Complex(a * alpha.real() + b * alpha.imag(), b * alpha.real() - a * alpha.imag());
+  }
   /// w = phi(z) for z in the closed first quadrant.
   Complex chartCoordinate(Complex z) const {
     if (exponent == 1.0)
