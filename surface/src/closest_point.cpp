@@ -1127,6 +1127,13 @@ inline void prefetchForWrite(const void* p, std::size_t bytes) {
   __builtin_prefetch(b + bytes - 1, 1);
 }
 
+// a = min(a, i), atomically (the lowest bad row of a batch run in parallel).
+inline void lowerTo(std::atomic<int>& a, int i) {
+  int b = a.load();
+  while (i < b && !a.compare_exchange_weak(b, i)) {
+  }
+}
+
 std::vector<int> mortonOrder(const Eigen::Ref<const Eigen::MatrixX3d>& X) {
   const Eigen::Index n = X.rows();
   std::vector<int> order(n);
@@ -1218,11 +1225,25 @@ std::vector<ClosestPoint> SurfaceQuery::closestPoints(const Eigen::Ref<const Eig
 std::vector<ClosestPoint> SurfaceQuery::closestPointsFrom(const Eigen::Ref<const Eigen::MatrixX3d>& X,
                                                           const std::vector<SurfacePoint>& seeds, int threads) const {
   checkSeededBatch(X, seeds);
-  const int n = static_cast<int>(X.rows());
+  const int n = static_cast<int>(X.rows()), nQuads = impl_->surface.nQuads();
   std::vector<ClosestPoint> out(n);
+  // Each row checks its seed as it runs and skips a bad one; the lowest bad row is named after the batch.
+  std::atomic<int> firstBad{n};
   runParallel(threads, n, [&](int begin, int end) {
-    for (int i = begin; i < end; ++i) out[i] = closestPointFrom(X.row(i).transpose(), seeds[i]);
+    for (int i = begin; i < end; ++i) {
+      const SurfacePoint& seed = seeds[i];
+      if (!seed.valid() || seed.quad >= nQuads) {
+        lowerTo(firstBad, i);
+        continue;
+      }
+      const Eigen::Vector3d x = X.row(i).transpose();
+      out[i] = impl_->finish(x, impl_->refine(x, seed), 1);
+    }
   });
+  const int bad = firstBad.load();
+  if (bad < n)
+    CARPUS_THROW_INPUT("closest point: seed ", bad, " is invalid (quad ", seeds[bad].quad, ", s ", seeds[bad].s, ", t ",
+                       seeds[bad].t, ")");
   return out;
 }
 
@@ -1245,9 +1266,7 @@ std::vector<ClosestPoint> SurfaceQuery::closestPointsFrom(const Eigen::Ref<const
     for (int i = begin; i < end; ++i) {
       if (!models) {
         if (!seedModelValid(S, seeds[i])) {
-          int b = firstBad.load();
-          while (i < b && !firstBad.compare_exchange_weak(b, i)) {
-          }
+          lowerTo(firstBad, i);
           continue;
         }
         out[i] = impl_->fromSeed(X.row(i).transpose(), seeds[i], nullptr);

@@ -694,6 +694,14 @@ TEST(ClosestPoint, BadFootModelInALargeBatchNamesTheLowestRow) {
                 testing::ThrowsMessage<InvalidInput>(HasSubstr("seed 1100 is invalid")));
     for (const FootModel& m : out) ASSERT_FALSE(m.hasModel() || m.foot.valid()) << "written before the throw";
   }
+  std::vector<SurfacePoint> feet;
+  for (const FootModel& m : models) feet.push_back(m.foot);
+  feet[2500].s = std::numeric_limits<double>::quiet_NaN();
+  feet[1700].quad = -1;
+  for (int threads : {1, 2})
+    EXPECT_THAT([&] { Q.closestPointsFrom(X, feet, threads); },
+                testing::ThrowsMessage<InvalidInput>(HasSubstr("seed 1700 is invalid (quad -1")))
+        << threads << " threads";
   // The good rows alone give the answers of the unchecked path.
   seeds = models;
   const auto a = Q.closestPointsFrom(X, seeds, 2);
