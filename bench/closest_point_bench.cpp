@@ -149,6 +149,26 @@ void BM_SmoothClosestPointWarm(benchmark::State& state) { runWarm(state, &Setup:
 // them): the first Newton step needs no evaluation of the surface.
 void BM_SmoothClosestPointWarmModel(benchmark::State& state) { runWarm(state, &Setup::models); }
 
+// (c-chain) The warm start from models as a sequence of queries runs it (the registration's smooth ICP,
+// kinematics/src/registration.cpp): each answer's model replaces its seed in the same vector, for the
+// next step (the copy of the seeds is not timed).
+void BM_SmoothClosestPointWarmModelChained(benchmark::State& state) {
+  Setup& s = setup(static_cast<int>(state.range(0)));
+  const int threads = static_cast<int>(state.range(1));
+  std::vector<FootModel> models;
+  std::vector<ClosestPoint> r;
+  for (auto _ : state) {
+    state.PauseTiming();
+    models = s.models;
+    state.ResumeTiming();
+    r = s.query->closestPointsFrom(s.Xmoved, models, threads, &models);
+    benchmark::DoNotOptimize(r.data());
+  }
+  state.SetItemsProcessed(state.iterations() * s.X.rows());
+  state.counters["threads"] = threads;
+  countIterations(state, r);
+}
+
 // (c-fit) The same two warm starts with the settings of the fit's own projections between its solves
 // (SurfaceQueryOptions::tolerance 1e-10 instead of 1e-12, no index): the last Newton step may be 100x
 // longer, so fewer queries need a third evaluation; accuracy against (d) in BM_AccuracyAgainstExhaustive.
@@ -249,6 +269,7 @@ BENCHMARK(BM_SmoothClosestPointCold)->Args({2, 1})->Args({4, 1})->Args({8, 1})->
 BENCHMARK(BM_SmoothClosestPointColdExact)->Args({4, 1})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
 BENCHMARK(BM_SmoothClosestPointWarm)->Args({2, 1})->Args({4, 1})->Args({8, 1})->Args({4, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
 BENCHMARK(BM_SmoothClosestPointWarmModel)->Args({2, 1})->Args({4, 1})->Args({8, 1})->Args({4, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
+BENCHMARK(BM_SmoothClosestPointWarmModelChained)->Args({4, 1})->Args({4, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
 BENCHMARK(BM_SmoothClosestPointWarmFitTolerance)->Args({4, 1})->Args({4, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
 BENCHMARK(BM_SmoothClosestPointWarmModelFitTolerance)->Args({4, 1})->Args({4, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
 BENCHMARK(BM_SmoothClosestPointWarmCertified)->Args({4, 1})->Args({4, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();

@@ -455,12 +455,15 @@ struct SurfaceQuery::Impl {
         alongBoundary = true;
       }
       if (!step.allFinite()) break;
-      double len = step.norm();
-      if (len > trust) {
+      // The tests below compare squares, so that no branch waits for a square root.
+      double len2 = step.squaredNorm(), len = std::sqrt(len2);
+      if (len2 > trust * trust) {
         step *= trust / len;
         len = trust;
+        len2 = trust * trust;
       }
-      const double predicted = (J.du * step[0] + J.dv * step[1]).norm();
+      const double predicted2 = (J.du * step[0] + J.dv * step[1]).squaredNorm();
+      const double stopMove = 1e6 * stepTol;  // the largest predicted move |J step| after which to stop
       auto moveTo = [&](const Eigen::Vector2d& st) {
         Complex wn = w0 + Complex(st[0], st[1]);
         const double an = absFast(wn);
@@ -477,7 +480,7 @@ struct SurfaceQuery::Impl {
         if (pn.quad == into->p.quad && std::abs(pn.s - into->p.s) < merge && std::abs(pn.t - into->p.t) < merge)
           return *into;
       }
-      if (positive && !alongBoundary && len < 0.05) {
+      if (positive && !alongBoundary && len2 < 0.05 * 0.05) {
         // A small step of a positive definite model: Newton on the local quadratic model
         // S~(d) = S + S_u d_u + S_v d_v + (S_uu d_u^2 + 2 S_uv d_u d_v + S_vv d_v^2) / 2 of the surface
         // (the derivatives at hand, no evaluation), so that the step errs by O(|d|^3) instead of the
@@ -508,7 +511,7 @@ struct SurfaceQuery::Impl {
         step = d;
         // The foot error left after this step is ~ |S'''| |step|^3: stop after a step of 1e-5 of the
         // surface size (at least as accurate as the quadratic stop below, one evaluation earlier).
-        if (predicted <= 1e6 * stepTol && !fromModel) {
+        if (predicted2 <= stopMove * stopMove && !fromModel) {
           const Complex wn = w0 + Complex(step[0], step[1]);
           p = moveTo(step);
           out.converged = true;
@@ -540,7 +543,7 @@ struct SurfaceQuery::Impl {
       }
       // The foot error left after this step is ~ curvature * predicted^2, and the distance error is
       // second order in the foot error: stop after a step of 1e-6 of the surface size.
-      if (predicted <= 1e6 * stepTol && len < trust && !fromModel) {
+      if (predicted2 <= stopMove * stopMove && len < trust && !fromModel) {
         // Quadratic convergence: take the step and stop; the final position is evaluated below. The
         // tangents at the new point, to first order in the (tiny) step in this chart, give the normal
         // with an error of the order of the step squared.
@@ -557,7 +560,7 @@ struct SurfaceQuery::Impl {
       bool accepted = false;
       SurfacePoint pn;
       Eigen::Vector3d Sn;
-      if (len < 0.05 && positive) {
+      if (len2 < 0.05 * 0.05 && positive) {
         p = moveTo(step);
         havePosition = false;
         trust = std::min(0.5, std::max(trust, 2 * len));
