@@ -9,18 +9,25 @@
 // Queries: random points within +-2 mm of the surface, in random order (the batch API sorts them
 // spatially itself); 1,000,000 or CARPUS_BENCH_QUERIES. Each run processes the whole set once (real
 // time; 1-thread runs go through a one-thread task arena); counters give the mean Newton iterations
-// of the winning region and the number of regions refined per query.
+// of the winning region and the number of regions refined per query. First argument 0: the same cases
+// on a real bone (control 1's capitate, fitted with the dense preset: 20,416 triangles), skipped with a
+// message when ../shared/data is absent.
 #include <benchmark/benchmark.h>
 
 #include <cstdio>
 #include <cstdlib>
+#include <filesystem>
+#include <stdexcept>
+#include <string>
 #include <map>
 #include <memory>
 #include <random>
 
 #include "bench_shapes.h"
 #include "carpus/surface/allocator.h"
+#include "carpus/fit/fit.h"
 #include "carpus/surface/closest_point.h"
+#include "carpus/surface/mesh_io.h"
 
 using namespace carpus;
 
@@ -44,15 +51,32 @@ struct Setup {
   std::vector<FootModel> models;  // the same feet with the surface's model there (FootModel)
 };
 
-Setup& setup(int resolution) {
-  static std::map<int, std::unique_ptr<Setup>> cache;
-  auto& s = cache[resolution];
-  if (s) return *s;
+// Key 0: a real bone instead of the genus-1 shape (control 1's capitate from ../shared/data, fitted
+// with the dense preset and its type generator: 20k triangles at the default resolution 4, the size of
+// the 20k-triangle bone mesh); other keys: the genus-1 shape at that tessellation resolution.
+const std::string kBoneFile = std::string(CARPUS_SHARED_DATA_DIR) + "/manske-carpal/ControlSample1_R_Capitate_Mesh.vtk";
+int resolutionOf(int key) { return key == 0 ? 4 : key; }
+
+ManifoldSurface surfaceOf(int key) {
+  if (key == 0) {
+    fit::FitOptions fo = fit::denseScanOptions();
+    const fit::FitResult r = fit::fitSurface(readMesh(kBoneFile).vertices,
+                                             readPolyhedron(std::string(CARPUS_SOURCE_DIR) + "/data/generators/capitate.obj"), fo);
+    if (r.status != Status::Success) throw std::runtime_error("the capitate's fit failed: " + r.message);
+    return r.surface;
+  }
   SurfaceOptions o;
   o.levels = 2;
-  ManifoldSurface S = ManifoldSurface::fromGenerator(test::poly(test::genus1Mesh()), o);
+  return ManifoldSurface::fromGenerator(test::poly(test::genus1Mesh()), o);
+}
+
+Setup& setup(int key) {
+  static std::map<int, std::unique_ptr<Setup>> cache;
+  auto& s = cache[key];
+  if (s) return *s;
+  ManifoldSurface S = surfaceOf(key);
   SurfaceQueryOptions qo;
-  qo.resolution = resolution;
+  qo.resolution = resolutionOf(key);
   auto Q = std::make_unique<SurfaceQuery>(S, qo);
   const int n = std::getenv("CARPUS_BENCH_QUERIES") ? std::atoi(std::getenv("CARPUS_BENCH_QUERIES")) : 1000000;
   std::mt19937 rng(7);
@@ -74,8 +98,21 @@ Setup& setup(int resolution) {
   return *s;
 }
 
+// The setup of the case's first argument, or nullptr (the case skipped with a message) when it is the
+// real bone and ../shared/data is absent.
+Setup* setupOrSkip(benchmark::State& state) {
+  const int key = static_cast<int>(state.range(0));
+  if (key == 0 && !std::filesystem::exists(kBoneFile)) {
+    state.SkipWithError(("real bone data not found at " + kBoneFile + " (../shared/data absent)").c_str());
+    return nullptr;
+  }
+  return &setup(key);
+}
+
 void BM_EmbreeMeshClosestPoint(benchmark::State& state) {
-  Setup& s = setup(static_cast<int>(state.range(0)));
+  Setup* sp = setupOrSkip(state);
+  if (!sp) return;
+  Setup& s = *sp;
   const Eigen::Index n = s.X.rows();
   for (auto _ : state)
     for (Eigen::Index i = 0; i < n; ++i) benchmark::DoNotOptimize(s.query->tessellationDistance(s.X.row(i).transpose()));
@@ -95,7 +132,9 @@ void countIterations(benchmark::State& state, const std::vector<ClosestPoint>& r
 }
 
 void BM_SmoothClosestPointCold(benchmark::State& state) {
-  Setup& s = setup(static_cast<int>(state.range(0)));
+  Setup* sp = setupOrSkip(state);
+  if (!sp) return;
+  Setup& s = *sp;
   const int threads = static_cast<int>(state.range(1));
   std::vector<ClosestPoint> r;
   for (auto _ : state) {
@@ -111,10 +150,12 @@ void BM_SmoothClosestPointCold(benchmark::State& state) {
 // The same queries with SurfaceQueryOptions::exact (every candidate that could beat the best is
 // refined, no merging of near candidates): the cost of the exact global answer beside the default.
 void BM_SmoothClosestPointColdExact(benchmark::State& state) {
-  Setup& s = setup(static_cast<int>(state.range(0)));
+  Setup* sp = setupOrSkip(state);
+  if (!sp) return;
+  Setup& s = *sp;
   const int threads = static_cast<int>(state.range(1));
   SurfaceQueryOptions qo;
-  qo.resolution = static_cast<int>(state.range(0));
+  qo.resolution = resolutionOf(static_cast<int>(state.range(0)));
   qo.exact = true;
   const SurfaceQuery exact(s.surface, qo);
   std::vector<ClosestPoint> r;
@@ -130,7 +171,9 @@ void BM_SmoothClosestPointColdExact(benchmark::State& state) {
 // (c) and (c''): the local warm start, from the bare feet or from their models.
 template <typename Seed>
 void runWarm(benchmark::State& state, const std::vector<Seed> Setup::*seeds, bool fitTolerance = false) {
-  Setup& s = setup(static_cast<int>(state.range(0)));
+  Setup* sp = setupOrSkip(state);
+  if (!sp) return;
+  Setup& s = *sp;
   const int threads = static_cast<int>(state.range(1));
   const SurfaceQuery& Q = fitTolerance ? *s.fitQuery : *s.query;
   std::vector<ClosestPoint> r;
@@ -153,7 +196,9 @@ void BM_SmoothClosestPointWarmModel(benchmark::State& state) { runWarm(state, &S
 // kinematics/src/registration.cpp): each answer's model replaces its seed in the same vector, for the
 // next step (the copy of the seeds is not timed).
 void BM_SmoothClosestPointWarmModelChained(benchmark::State& state) {
-  Setup& s = setup(static_cast<int>(state.range(0)));
+  Setup* sp = setupOrSkip(state);
+  if (!sp) return;
+  Setup& s = *sp;
   const int threads = static_cast<int>(state.range(1));
   std::vector<FootModel> models;
   std::vector<ClosestPoint> r;
@@ -180,7 +225,9 @@ void BM_SmoothClosestPointWarmModelFitTolerance(benchmark::State& state) { runWa
 // bare feet or (c-model) from their models.
 template <typename Seed>
 void runCertified(benchmark::State& state, const std::vector<Seed> Setup::*seeds) {
-  Setup& s = setup(static_cast<int>(state.range(0)));
+  Setup* sp = setupOrSkip(state);
+  if (!sp) return;
+  Setup& s = *sp;
   const int threads = static_cast<int>(state.range(1));
   std::vector<ClosestPoint> r;
   for (auto _ : state) {
@@ -205,7 +252,9 @@ void BM_BuildIndex(benchmark::State& state) {
 
 // Accuracy against the exhaustive double reference on 2,000 queries.
 void BM_AccuracyAgainstExhaustive(benchmark::State& state) {
-  Setup& s = setup(static_cast<int>(state.range(0)));
+  Setup* sp = setupOrSkip(state);
+  if (!sp) return;
+  Setup& s = *sp;
   const ManifoldSurface& S = s.surface;
   const int n = 2000, grid = 10;
   std::vector<SurfacePoint> sites;
@@ -215,9 +264,14 @@ void BM_AccuracyAgainstExhaustive(benchmark::State& state) {
   Eigen::MatrixX3d P(static_cast<Eigen::Index>(sites.size()), 3);
   for (std::size_t k = 0; k < sites.size(); ++k) P.row(static_cast<Eigen::Index>(k)) = S.position(sites[k]).transpose();
   double worstCold = 0, worstWarm = 0, worstWarmModel = 0, worstCertified = 0, worstCertifiedModel = 0;
-  double worstFit = 0, worstFitModel = 0;
+  double worstFit = 0, worstFitModel = 0, worstExact = 0;
+  SurfaceQueryOptions eo;
+  eo.resolution = resolutionOf(static_cast<int>(state.range(0)));
+  eo.exact = true;
+  const SurfaceQuery exactQuery(S, eo);
   for (auto _ : state) {
     const auto cold = s.query->closestPoints(s.X.topRows(n), 1);
+    const auto coldExact = exactQuery.closestPoints(s.X.topRows(n), 1);
     const std::vector<SurfacePoint> seeds(s.seeds.begin(), s.seeds.begin() + n);
     const auto warm = s.query->closestPointsFrom(s.Xmoved.topRows(n), seeds, 1);
     const std::vector<FootModel> models(s.models.begin(), s.models.begin() + n);
@@ -237,11 +291,18 @@ void BM_AccuracyAgainstExhaustive(benchmark::State& state) {
           Eigen::Index& b = bestOfQuad[sites[k].quad];
           if (b < 0 || d[k] < d[b]) b = k;
         }
+        // Newton from each quad's nearest site within 0.5 mm of the nearest, and from every site within
+        // 0.1 mm of it (where the distance is nearly flat, two minima can share a quad).
         double ref = 1e300;
         for (Eigen::Index k : bestOfQuad)
           if (k >= 0) ref = std::min(ref, s.query->closestPointFrom(x, sites[k]).distance);
+        for (Eigen::Index k = 0; k < d.size(); ++k)
+          if (d[k] <= best + 0.1) ref = std::min(ref, s.query->closestPointFrom(x, sites[k]).distance);
         if (pass == 0 && std::abs(cold[i].distance - ref) > 1e-6) std::fprintf(stderr, "cold %d: %.9g vs ref %.9g\n", i, cold[i].distance, ref);
-        if (pass == 0) worstCold = std::max(worstCold, std::abs(cold[i].distance - ref));
+        if (pass == 0) {
+          worstCold = std::max(worstCold, std::abs(cold[i].distance - ref));
+          worstExact = std::max(worstExact, std::abs(coldExact[i].distance - ref));
+        }
         else {
           worstWarm = std::max(worstWarm, std::abs(warm[i].distance - ref));
           worstWarmModel = std::max(worstWarmModel, std::abs(warmModel[i].distance - ref));
@@ -254,6 +315,7 @@ void BM_AccuracyAgainstExhaustive(benchmark::State& state) {
     }
   }
   state.counters["max_err_cold_mm"] = worstCold;
+  state.counters["max_err_cold_exact_mm"] = worstExact;
   state.counters["max_err_warm_mm"] = worstWarm;
   state.counters["max_err_warm_model_mm"] = worstWarmModel;
   state.counters["max_err_warm_certified_mm"] = worstCertified;
@@ -264,16 +326,16 @@ void BM_AccuracyAgainstExhaustive(benchmark::State& state) {
 
 }  // namespace
 
-BENCHMARK(BM_EmbreeMeshClosestPoint)->Arg(2)->Arg(4)->Arg(8)->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
-BENCHMARK(BM_SmoothClosestPointCold)->Args({2, 1})->Args({4, 1})->Args({8, 1})->Args({4, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
-BENCHMARK(BM_SmoothClosestPointColdExact)->Args({4, 1})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
-BENCHMARK(BM_SmoothClosestPointWarm)->Args({2, 1})->Args({4, 1})->Args({8, 1})->Args({4, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
-BENCHMARK(BM_SmoothClosestPointWarmModel)->Args({2, 1})->Args({4, 1})->Args({8, 1})->Args({4, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
-BENCHMARK(BM_SmoothClosestPointWarmModelChained)->Args({4, 1})->Args({4, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
+BENCHMARK(BM_EmbreeMeshClosestPoint)->Arg(2)->Arg(4)->Arg(8)->Arg(0)->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
+BENCHMARK(BM_SmoothClosestPointCold)->Args({2, 1})->Args({4, 1})->Args({8, 1})->Args({4, 2})->Args({0, 1})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
+BENCHMARK(BM_SmoothClosestPointColdExact)->Args({4, 1})->Args({0, 1})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
+BENCHMARK(BM_SmoothClosestPointWarm)->Args({2, 1})->Args({4, 1})->Args({8, 1})->Args({4, 2})->Args({0, 1})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
+BENCHMARK(BM_SmoothClosestPointWarmModel)->Args({2, 1})->Args({4, 1})->Args({8, 1})->Args({4, 2})->Args({0, 1})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
+BENCHMARK(BM_SmoothClosestPointWarmModelChained)->Args({4, 1})->Args({4, 2})->Args({0, 1})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
 BENCHMARK(BM_SmoothClosestPointWarmFitTolerance)->Args({4, 1})->Args({4, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
 BENCHMARK(BM_SmoothClosestPointWarmModelFitTolerance)->Args({4, 1})->Args({4, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
-BENCHMARK(BM_SmoothClosestPointWarmCertified)->Args({4, 1})->Args({4, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
+BENCHMARK(BM_SmoothClosestPointWarmCertified)->Args({4, 1})->Args({4, 2})->Args({0, 1})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
 BENCHMARK(BM_SmoothClosestPointWarmCertifiedModel)->Args({4, 1})->Args({4, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
 BENCHMARK(BM_BuildIndex)->Arg(3)->Arg(4)->Unit(benchmark::kMillisecond)->UseRealTime();
-BENCHMARK(BM_AccuracyAgainstExhaustive)->Arg(4)->Unit(benchmark::kMillisecond)->Iterations(1);
+BENCHMARK(BM_AccuracyAgainstExhaustive)->Arg(4)->Arg(0)->Unit(benchmark::kMillisecond)->Iterations(1);
 BENCHMARK_MAIN();
