@@ -509,8 +509,9 @@ struct SurfaceQuery::Impl {
           if (dn.allFinite() && (dn - step).squaredNorm() <= half * half) d = dn;
         }
         step = d;
-        // The foot error left after this step is ~ |S'''| |step|^3: stop after a step of 1e-5 of the
-        // surface size (at least as accurate as the quadratic stop below, one evaluation earlier).
+        // The foot error left after this step is ~ |S'''| |step|^3: stop after a predicted move of 1e-6 of the
+        // surface size at the default tolerance (at least as accurate as the quadratic stop below, one
+        // evaluation earlier).
         if (predicted2 <= stopMove * stopMove && !fromModel) {
           const Complex wn = w0 + Complex(step[0], step[1]);
           p = moveTo(step);
