@@ -121,14 +121,20 @@ void BM_EmbreeMeshClosestPoint(benchmark::State& state) {
 }
 
 // Mean Newton iterations (second-order evaluations) of the winning region and regions refined.
+// Also the fractions of queries whose winning region took at most 2 and exactly 3 iterations.
 void countIterations(benchmark::State& state, const std::vector<ClosestPoint>& r) {
-  double it = 0, regions = 0;
+  double it = 0, regions = 0, upTo2 = 0, three = 0;
   for (const auto& c : r) {
     it += c.iterations;
     regions += c.candidates;
+    upTo2 += c.iterations <= 2;
+    three += c.iterations == 3;
   }
-  state.counters["iterations"] = it / static_cast<double>(r.size());
-  state.counters["regions"] = regions / static_cast<double>(r.size());
+  const double n = static_cast<double>(r.size());
+  state.counters["iterations"] = it / n;
+  state.counters["regions"] = regions / n;
+  state.counters["it_le2"] = upTo2 / n;
+  state.counters["it_3"] = three / n;
 }
 
 void BM_SmoothClosestPointCold(benchmark::State& state) {
