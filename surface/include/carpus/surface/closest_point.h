@@ -41,7 +41,7 @@ struct SurfaceQueryOptions {
   /// refined anyway). Where the distance is nearly flat over a wide area (points near the focal surface
   /// of a concave region) two minima can lie that close: on a fitted capitate, 0.05% of points within
   /// +-2 mm (moved along random directions; 0.45% of points moved along the normal) got a local minimum
-  /// up to 0.014 mm farther than the global one. With exact = true none did, at 1.5-3x the time
+  /// up to 0.014 mm farther than the global one. With exact = true none did, at 1.5-3.5x the time
   /// (docs/closest_point.md, "The exact option"; docs/benchmarks.md, "A real bone").
   bool exact = false;
 };
