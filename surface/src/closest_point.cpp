@@ -988,6 +988,9 @@ const Tessellation& SurfaceQuery::tessellation() const { return impl_->tess; }
 double SurfaceQuery::tessellationError() const { return impl_->tessError; }
 
 namespace {
+// Whether p names a point of a surface with nQuads quads.
+inline bool footInRange(const SurfacePoint& p, int nQuads) { return p.valid() && p.quad < nQuads; }
+
 void checkFinite(const Eigen::Vector3d& x, Eigen::Index row) {
   if (!x.allFinite())
     CARPUS_THROW_INPUT("closest point: query point ", row, " has a non-finite coordinate (", x[0], ", ", x[1],
@@ -1054,22 +1057,19 @@ std::optional<ClosestPoint> SurfaceQuery::closestPointSeeded(const Eigen::Vector
                                                              double maxDistance) const {
   checkFinite(x, 0);
   requireIndex(impl_->indexed);
-  if (!seed.valid() || seed.quad >= impl_->surface.nQuads())
+  if (!footInRange(seed, impl_->surface.nQuads()))
     CARPUS_THROW_INPUT("closest point: invalid seed (quad ", seed.quad, ", s ", seed.s, ", t ", seed.t, ")");
   return impl_->seeded(*this, x, impl_->refine(x, seed), maxDistance, nullptr);
 }
 
 ClosestPoint SurfaceQuery::closestPointFrom(const Eigen::Vector3d& x, const SurfacePoint& seed) const {
   checkFinite(x, 0);
-  if (!seed.valid() || seed.quad >= impl_->surface.nQuads())
+  if (!footInRange(seed, impl_->surface.nQuads()))
     CARPUS_THROW_INPUT("closest point: invalid seed (quad ", seed.quad, ", s ", seed.s, ", t ", seed.t, ")");
   return impl_->finish(x, impl_->refine(x, seed), 1);
 }
 
 namespace {
-// Throws InvalidInput unless `seed` is a valid seed of S: its foot in range and, with a model, the
-// model's chart a corner of the foot's quad, its coordinate inside the chart and all values finite.
-// `row` >= 0 names the batch row.
 // Whether every value of a model is finite: v * 0 is 0 for a finite v and NaN for an infinite or NaN
 // one, so the sum is 0 exactly when all are finite (no branch per value; Eigen's allFinite was a call
 // per vector here, 2% of a warm model query).
@@ -1080,31 +1080,36 @@ inline bool modelFinite(const FootModel& m) {
   return z == 0;
 }
 
-// Whether checkSeedModel passes `seed` (no message built).
-inline bool seedModelValid(const ManifoldSurface& S, const FootModel& seed) {
+// What makes `seed` no valid seed of S, if anything: its foot out of range or, with a model, the
+// model's chart not a corner of the foot's quad, a non-finite value, its coordinate outside the chart.
+enum class SeedProblem { None, Foot, Chart, NonFinite, OutsideChart };
+inline SeedProblem seedProblem(const ManifoldSurface& S, const FootModel& seed) {
   const SurfacePoint& p = seed.foot;
-  if (!p.valid() || p.quad >= S.nQuads()) return false;
-  if (!seed.hasModel()) return true;
+  if (!footInRange(p, S.nQuads())) return SeedProblem::Foot;
+  if (!seed.hasModel()) return SeedProblem::None;
   const ChartAtlas& atlas = S.atlas();
   bool corner = false;
   for (int k = 0; k < 4; ++k) corner = corner || atlas.corner(p.quad, k).vertex == seed.chart;
-  return corner && modelFinite(seed) && seed.w.norm() < 1;
+  if (!corner) return SeedProblem::Chart;
+  if (!modelFinite(seed)) return SeedProblem::NonFinite;
+  if (!(seed.w.norm() < 1)) return SeedProblem::OutsideChart;
+  return SeedProblem::None;
 }
 
+// Throws InvalidInput naming seedProblem's finding; `row` >= 0 names the batch row.
 void checkSeedModel(const ManifoldSurface& S, const FootModel& seed, long row) {
-  if (seedModelValid(S, seed)) return;
+  const SeedProblem problem = seedProblem(S, seed);
+  if (problem == SeedProblem::None) return;
   // The row's name is built only for a message (once per row, it cost ~5% of a warm model query).
-  const auto where = [row] { return row >= 0 ? "closest point: seed " + std::to_string(row) : std::string("closest point: seed"); };
+  const std::string where = row >= 0 ? "closest point: seed " + std::to_string(row) : std::string("closest point: seed");
   const SurfacePoint& p = seed.foot;
-  if (!p.valid() || p.quad >= S.nQuads())
-    CARPUS_THROW_INPUT(where(), " is invalid (quad ", p.quad, ", s ", p.s, ", t ", p.t, ")");
-  if (!seed.hasModel()) return;
-  const ChartAtlas& atlas = S.atlas();
-  bool corner = false;
-  for (int k = 0; k < 4; ++k) corner = corner || atlas.corner(p.quad, k).vertex == seed.chart;
-  if (!corner) CARPUS_THROW_INPUT(where(), ": its model names chart ", seed.chart, ", not a corner of quad ", p.quad);
-  if (!modelFinite(seed)) CARPUS_THROW_INPUT(where(), ": its model has a non-finite value");
-  if (!(seed.w.norm() < 1)) CARPUS_THROW_INPUT(where(), ": its model's chart coordinate lies outside the chart (|w| >= 1)");
+  switch (problem) {
+    case SeedProblem::Foot: CARPUS_THROW_INPUT(where, " is invalid (quad ", p.quad, ", s ", p.s, ", t ", p.t, ")");
+    case SeedProblem::Chart:
+      CARPUS_THROW_INPUT(where, ": its model names chart ", seed.chart, ", not a corner of quad ", p.quad);
+    case SeedProblem::NonFinite: CARPUS_THROW_INPUT(where, ": its model has a non-finite value");
+    default: CARPUS_THROW_INPUT(where, ": its model's chart coordinate lies outside the chart (|w| >= 1)");
+  }
 }
 }  // namespace
 
@@ -1236,7 +1241,7 @@ std::vector<ClosestPoint> SurfaceQuery::closestPointsFrom(const Eigen::Ref<const
   runParallel(threads, n, [&](int begin, int end) {
     for (int i = begin; i < end; ++i) {
       const SurfacePoint& seed = seeds[i];
-      if (!seed.valid() || seed.quad >= nQuads) {
+      if (!footInRange(seed, nQuads)) {
         lowerTo(firstBad, i);
         continue;
       }
@@ -1269,17 +1274,15 @@ std::vector<ClosestPoint> SurfaceQuery::closestPointsFrom(const Eigen::Ref<const
   runParallel(threads, n, [&](int begin, int end) {
     for (int i = begin; i < end; ++i) {
       if (!models) {
-        if (!seedModelValid(S, seeds[i])) {
+        if (seedProblem(S, seeds[i]) != SeedProblem::None) {
           lowerTo(firstBad, i);
           continue;
         }
         out[i] = impl_->fromSeed(X.row(i).transpose(), seeds[i], nullptr);
-      } else if (models == &seeds) {
-        // Each row reads its seed before its answer's model replaces it, and no row reads another's.
+      } else {
+        // A copy: (*models)[i] may be seeds[i], which the answer's model replaces (no row reads another's).
         const FootModel seed = seeds[i];
         out[i] = impl_->fromSeed(X.row(i).transpose(), seed, &(*models)[i]);
-      } else {
-        out[i] = impl_->fromSeed(X.row(i).transpose(), seeds[i], &(*models)[i]);
       }
     }
   });
