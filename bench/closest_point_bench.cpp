@@ -333,10 +333,10 @@ void BM_AccuracyAgainstExhaustive(benchmark::State& state) {
 }  // namespace
 
 BENCHMARK(BM_EmbreeMeshClosestPoint)->Arg(2)->Arg(4)->Arg(8)->Arg(0)->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
-BENCHMARK(BM_SmoothClosestPointCold)->Args({2, 1})->Args({4, 1})->Args({8, 1})->Args({4, 2})->Args({0, 1})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
+BENCHMARK(BM_SmoothClosestPointCold)->Args({2, 1})->Args({4, 1})->Args({8, 1})->Args({4, 2})->Args({0, 1})->Args({0, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
 BENCHMARK(BM_SmoothClosestPointColdExact)->Args({4, 1})->Args({0, 1})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
-BENCHMARK(BM_SmoothClosestPointWarm)->Args({2, 1})->Args({4, 1})->Args({8, 1})->Args({4, 2})->Args({0, 1})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
-BENCHMARK(BM_SmoothClosestPointWarmModel)->Args({2, 1})->Args({4, 1})->Args({8, 1})->Args({4, 2})->Args({0, 1})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
+BENCHMARK(BM_SmoothClosestPointWarm)->Args({2, 1})->Args({4, 1})->Args({8, 1})->Args({4, 2})->Args({0, 1})->Args({0, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
+BENCHMARK(BM_SmoothClosestPointWarmModel)->Args({2, 1})->Args({4, 1})->Args({8, 1})->Args({4, 2})->Args({0, 1})->Args({0, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
 BENCHMARK(BM_SmoothClosestPointWarmModelChained)->Args({4, 1})->Args({4, 2})->Args({0, 1})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
 BENCHMARK(BM_SmoothClosestPointWarmFitTolerance)->Args({4, 1})->Args({4, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
 BENCHMARK(BM_SmoothClosestPointWarmModelFitTolerance)->Args({4, 1})->Args({4, 2})->Unit(benchmark::kMillisecond)->Iterations(1)->UseRealTime();
