@@ -55,7 +55,19 @@ struct Setup {
 // with the dense preset and its type generator: 20k triangles at the default resolution 4, the size of
 // the 20k-triangle bone mesh); other keys: the genus-1 shape at that tessellation resolution.
 const std::string kBoneFile = std::string(CARPUS_SHARED_DATA_DIR) + "/manske-carpal/ControlSample1_R_Capitate_Mesh.vtk";
-int resolutionOf(int key) { return key == 0 ? 4 : key; }
+// The bone's tessellation resolution: 4, or CARPUS_BENCH_BONE_RESOLUTION (1-16) for its scaling with
+// the tessellation's size (resolution r: 1,280 r^2 triangles).
+int boneResolution() {
+  const char* e = std::getenv("CARPUS_BENCH_BONE_RESOLUTION");
+  if (!e) return 4;
+  const int r = std::atoi(e);
+  if (r < 1 || r > 16) {
+    std::fprintf(stderr, "CARPUS_BENCH_BONE_RESOLUTION must be 1-16, got '%s'\n", e);
+    std::exit(2);
+  }
+  return r;
+}
+int resolutionOf(int key) { return key == 0 ? boneResolution() : key; }
 
 ManifoldSurface surfaceOf(int key) {
   if (key == 0) {

@@ -18,6 +18,7 @@
 #include <utility>
 
 #include "embree_device.h"
+#include "evaluation_isa.h"
 
 namespace carpus {
 
@@ -108,6 +109,9 @@ struct PointQueryState {
   const unsigned* clusterStart = nullptr;
   const unsigned* clusterTriangles = nullptr;
   const ClusterSlab* slabs = nullptr;  // with candidates: per cluster
+  // The clusters' corners in lanes (kClusterSoA doubles per cluster, clusterLanes): set when the AVX2
+  // build is in use, which then computes each cluster's triangle distances four at a time.
+  const double* clusterSoA = nullptr;
 };
 
 float inflateRadius(double r, double absolute = 0) {
@@ -179,11 +183,10 @@ inline double triangleDistance(const double* triVerts, unsigned f, const Eigen::
   return std::sqrt(triangleDistance2(triVerts, f, x, bary));
 }
 
-// One triangle of a point query; true if it shrank the query radius.
-inline bool visitTriangle(PointQueryState* q, unsigned f, RTCPointQueryFunctionArguments* args) {
-  if (q->spheres && beyondSphere(q->spheres, f, q->x, q->reach)) return false;
-  double bary[3];
-  const double d2 = triangleDistance2(q->triVerts, f, q->x, bary);
+// One triangle of a point query, its squared distance d2 and barycentrics computed; true if it shrank
+// the query radius.
+inline bool visitTriangleAt(PointQueryState* q, unsigned f, double d2, const double bary[3],
+                            RTCPointQueryFunctionArguments* args) {
   // With candidates, a triangle certainly farther than upper + padST[f] is no candidate and cannot
   // lower upper (that needs d + padTS[f] < upper): it is dropped on the squared distance, without the
   // square root (the margin covers the rounding of both sides; the other triangles get the same tests
@@ -215,6 +218,102 @@ inline bool visitTriangle(PointQueryState* q, unsigned f, RTCPointQueryFunctionA
   return false;
 }
 
+// One triangle of a point query; true if it shrank the query radius.
+inline bool visitTriangle(PointQueryState* q, unsigned f, RTCPointQueryFunctionArguments* args) {
+  if (q->spheres && beyondSphere(q->spheres, f, q->x, q->reach)) return false;
+  double bary[3];
+  const double d2 = triangleDistance2(q->triVerts, f, q->x, bary);
+  return visitTriangleAt(q, f, d2, bary, args);
+}
+
+// A cluster's triangles in lanes: per corner coordinate (ax, ay, az, bx, ..., cz) kClusterLanes values,
+// lane k the cluster's k-th triangle (unused lanes repeat its last one).
+constexpr int kClusterLanes = 8;
+constexpr int kClusterSoA = 9 * kClusterLanes;
+
+#if CARPUS_AVX2_DISPATCH
+using V4d = double __attribute__((vector_size(32)));
+using V4l = long long __attribute__((vector_size(32)));
+
+// pointTriangle2 for four triangles at once (AVX2 without FMA): each lane makes the scalar function's
+// operations in its order and takes the Voronoi region the scalar one would (the first whose test
+// holds, in the same order), so every lane's squared distance and barycentrics have its bits.
+[[gnu::target("avx2")]] inline V4d loadLanes(const double* a) {
+  V4d v;
+  __builtin_memcpy(&v, a, sizeof v);
+  return v;
+}
+
+// soa: the first of the four lanes' ax (the other coordinates kClusterLanes apart). Writes the squared
+// distances to d2[0..4) and the barycentrics to u, v, w [0..4).
+[[gnu::target("avx2")]] inline void pointTriangle2x4(const double* soa, const double p[3], double* d2, double* bu,
+                                                     double* bv, double* bw) {
+  const V4d a0 = loadLanes(soa), a1 = loadLanes(soa + kClusterLanes), a2 = loadLanes(soa + 2 * kClusterLanes),
+            b0 = loadLanes(soa + 3 * kClusterLanes), b1 = loadLanes(soa + 4 * kClusterLanes),
+            b2 = loadLanes(soa + 5 * kClusterLanes), c0 = loadLanes(soa + 6 * kClusterLanes),
+            c1 = loadLanes(soa + 7 * kClusterLanes), c2 = loadLanes(soa + 8 * kClusterLanes);
+  const V4d p0 = {p[0], p[0], p[0], p[0]}, p1 = {p[1], p[1], p[1], p[1]}, p2 = {p[2], p[2], p[2], p[2]};
+  const V4d zero = {0, 0, 0, 0}, one = {1, 1, 1, 1};
+  const V4d ab0 = b0 - a0, ab1 = b1 - a1, ab2 = b2 - a2;
+  const V4d ac0 = c0 - a0, ac1 = c1 - a1, ac2 = c2 - a2;
+  const V4d ap0 = p0 - a0, ap1 = p1 - a1, ap2 = p2 - a2;
+  const V4d d1 = ab0 * ap0 + ab1 * ap1 + ab2 * ap2, dd2 = ac0 * ap0 + ac1 * ap1 + ac2 * ap2;
+  const V4d bp0 = p0 - b0, bp1 = p1 - b1, bp2 = p2 - b2;
+  const V4d d3 = ab0 * bp0 + ab1 * bp1 + ab2 * bp2, d4 = ac0 * bp0 + ac1 * bp1 + ac2 * bp2;
+  const V4d vc = d1 * d4 - d3 * dd2;
+  const V4d cp0 = p0 - c0, cp1 = p1 - c1, cp2 = p2 - c2;
+  const V4d d5 = ab0 * cp0 + ab1 * cp1 + ab2 * cp2, d6 = ac0 * cp0 + ac1 * cp1 + ac2 * cp2;
+  const V4d vb = d5 * dd2 - d1 * d6;
+  const V4d va = d3 * d6 - d5 * d4;
+  // The interior, then the regions from the scalar function's last test to its first, each replacing
+  // the lanes where its test holds: the first test that holds decides, as there.
+  const V4d denom = one / (va + vb + vc);
+  V4d v = vb * denom, w = vc * denom;
+  V4d u = one - v - w;
+#define CARPUS_TAKE(m, uu, vv, ww) \
+  do {                              \
+    const V4l mask = (m);           \
+    u = mask ? (uu) : u;            \
+    v = mask ? (vv) : v;            \
+    w = mask ? (ww) : w;            \
+  } while (false)
+  const V4d e43 = d4 - d3, e56 = d5 - d6;
+  const V4d wBC = e43 / (e43 + e56);
+  CARPUS_TAKE((va <= zero) & (e43 >= zero) & (e56 >= zero), zero, one - wBC, wBC);
+  const V4d wAC = dd2 / (dd2 - d6);
+  CARPUS_TAKE((vb <= zero) & (dd2 >= zero) & (d6 <= zero), one - wAC, zero, wAC);
+  CARPUS_TAKE((d6 >= zero) & (d5 <= d6), zero, zero, one);
+  const V4d vAB = d1 / (d1 - d3);
+  CARPUS_TAKE((vc <= zero) & (d1 >= zero) & (d3 <= zero), one - vAB, vAB, zero);
+  CARPUS_TAKE((d3 >= zero) & (d4 <= d3), zero, one, zero);
+  CARPUS_TAKE((d1 <= zero) & (dd2 <= zero), one, zero, zero);
+#undef CARPUS_TAKE
+  const V4d y0 = u * a0 + v * b0 + w * c0 - p0, y1 = u * a1 + v * b1 + w * c1 - p1, y2 = u * a2 + v * b2 + w * c2 - p2;
+  const V4d r = y0 * y0 + y1 * y1 + y2 * y2;
+  __builtin_memcpy(d2, &r, sizeof r);
+  __builtin_memcpy(bu, &u, sizeof u);
+  __builtin_memcpy(bv, &v, sizeof v);
+  __builtin_memcpy(bw, &w, sizeof w);
+}
+
+// The cluster's triangle distances (AVX2, in lanes), then each triangle in order as visitTriangle
+// takes it: the same tests against the state as it changes, the same candidates.
+[[gnu::target("avx2")]] bool visitClusterAvx2(PointQueryState* q, unsigned c, RTCPointQueryFunctionArguments* args) {
+  const unsigned first = q->clusterStart[c], count = q->clusterStart[c + 1] - first;
+  const double* soa = q->clusterSoA + static_cast<std::size_t>(kClusterSoA) * c;
+  double d2[kClusterLanes], bary[3][kClusterLanes];
+  for (unsigned l = 0; l < count; l += 4) pointTriangle2x4(soa + l, q->x.data(), d2 + l, bary[0] + l, bary[1] + l, bary[2] + l);
+  bool shrank = false;
+  for (unsigned k = 0; k < count; ++k) {
+    const unsigned f = q->clusterTriangles[first + k];
+    if (q->spheres && beyondSphere(q->spheres, f, q->x, q->reach)) continue;
+    const double b[3] = {bary[0][k], bary[1][k], bary[2][k]};
+    shrank = visitTriangleAt(q, f, d2[k], b, args) || shrank;
+  }
+  return shrank;
+}
+#endif
+
 // Triangle scene: primitive = triangle.
 bool pointQueryCallback(RTCPointQueryFunctionArguments* args) {
   return visitTriangle(static_cast<PointQueryState*>(args->userPtr), args->primID, args);
@@ -228,6 +327,9 @@ bool clusterQueryCallback(RTCPointQueryFunctionArguments* args) {
   // that could lower `upper`: its triangles need no test (the answer is unchanged). Embree's box test
   // passes clusters that lie sideways of the foot: this rejects most of them.
   if (q->slabs && q->candidates && q->slabs[c].beyond(q->x, q->upper + q->slabs[c].pad)) return false;
+#if CARPUS_AVX2_DISPATCH
+  if (q->clusterSoA) return visitClusterAvx2(q, c, args);
+#endif
   bool shrank = false;
   for (unsigned k = q->clusterStart[c]; k < q->clusterStart[c + 1]; ++k)
     shrank = visitTriangle(q, q->clusterTriangles[k], args) || shrank;
@@ -323,6 +425,7 @@ struct SurfaceQuery::Impl {
   detail::EmbreeScene clusters;
   std::vector<unsigned> clusterStart, clusterTriangles;
   std::vector<ClusterSlab> slabs;
+  std::vector<double> clusterSoA;  // the clusters' corners in lanes (kClusterSoA per cluster)
 
   Impl(const ManifoldSurface& S, const SurfaceQueryOptions& o) : surface(S), options(o) {}
 
@@ -674,6 +777,7 @@ struct SurfaceQuery::Impl {
     st.clusterStart = clusterStart.data();
     st.clusterTriangles = clusterTriangles.data();
     st.slabs = slabs.data();
+    if (detail::avx2EvaluationInUse()) st.clusterSoA = clusterSoA.data();
     clusters.pointQuery(st.x.data(), inflateRadius(st.reach, floatPad), clusterQueryCallback, &st);
     if (cands.empty()) {  // radius too small (should not happen): unbounded retry
       st.best = st.upper = st.reach = std::numeric_limits<double>::infinity();
@@ -974,6 +1078,18 @@ SurfaceQuery::SurfaceQuery(const ManifoldSurface& surface, const SurfaceQueryOpt
       S.halfThickness = thick * (1 + 1e-12) + 1e-12 * I.scale;
       S.radius = rad * (1 + 1e-12) + 1e-12 * I.scale;
       S.pad = pad;
+    }
+    // The corners in lanes, for the AVX2 build's cluster tests (kClusterLanes triangles at most: 2 x 2
+    // cells).
+    I.clusterSoA.assign(nC * kClusterSoA, 0.0);
+    for (std::size_t cl = 0; cl < nC; ++cl) {
+      const unsigned first = I.clusterStart[cl], count = I.clusterStart[cl + 1] - first;
+      CARPUS_ASSERT(count >= 1 && count <= static_cast<unsigned>(kClusterLanes), "cluster of ", count, " triangles");
+      double* soa = &I.clusterSoA[cl * kClusterSoA];
+      for (int l = 0; l < kClusterLanes; ++l) {
+        const unsigned f = I.clusterTriangles[first + std::min<unsigned>(static_cast<unsigned>(l), count - 1)];
+        for (int coord = 0; coord < 9; ++coord) soa[coord * kClusterLanes + l] = I.triVerts[9 * static_cast<std::size_t>(f) + coord];
+      }
     }
   }
   I.indexed = true;

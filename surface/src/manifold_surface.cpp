@@ -1013,6 +1013,8 @@ bool detail::useAvx2Evaluation(bool on) {
   return used;
 }
 
+bool detail::avx2EvaluationInUse() { return avx2Flag().load(std::memory_order_relaxed); }
+
 template <int P, int ORDER>
 static inline SurfaceJet evaluateDispatch(const SurfaceTopology& topo, const ControlPoints& CP, const SurfacePoint& p,
                                           int baseCorner) {

@@ -5,11 +5,13 @@
 
 #include <Eigen/Geometry>
 #include <cstdio>
+#include <cstring>
 #include <limits>
 #include <random>
 #include <string>
 
 #include "carpus/surface/closest_point.h"
+#include "evaluation_isa.h"
 #include "surface/brute_force.h"
 #include "surface/test_shapes.h"
 
@@ -708,4 +710,58 @@ TEST(ClosestPoint, BadFootModelInALargeBatchNamesTheLowestRow) {
   std::vector<FootModel> again;
   const auto b = Q.closestPointsFrom(X, seeds, 1, &again);
   for (int i = 0; i < n; ++i) ASSERT_EQ(a[i].distance, b[i].distance) << i;
+}
+
+// The AVX2 build's cluster triangle tests (four triangles in lanes, closest_point.cpp) take, lane by
+// lane, the scalar test's operations and Voronoi region: cold, exact and certified queries give the
+// same bits with either build. The points: a band of +-3 mm, far points, and the tessellation's own
+// vertices and edge midpoints (distance 0 to a triangle, on the regions' borders).
+TEST(ClosestPoint, ClusterTestsInLanesGiveTheScalarBits) {
+  if (!detail::avx2EvaluationSupported()) GTEST_SKIP() << "this CPU (or build) has no AVX2 evaluation";
+  for (const PolygonMesh& m : {genus1Mesh(), genus2Mesh()}) {
+    const ManifoldSurface S = makeSurface(m);
+    SurfaceQueryOptions eo;
+    eo.exact = true;
+    const SurfaceQuery Q(S), E(S, eo);
+    std::mt19937 rng(31);
+    std::uniform_real_distribution<double> u(-3, 3);
+    const auto sites = randomPoints(S.nQuads(), 6000, 32);
+    const Eigen::MatrixX3d band = offsetAlongNormals(S, sites, u, rng);
+    const Eigen::MatrixX3d& V = Q.tessellation().mesh.vertices;
+    std::vector<Eigen::Vector3d> pts;
+    for (Eigen::Index i = 0; i < band.rows(); ++i) pts.push_back(band.row(i).transpose());
+    for (Eigen::Index i = 0; i < 200; ++i) pts.push_back(100.0 * band.row(i).transpose().normalized());
+    for (Eigen::Index v = 0; v < V.rows(); v += 3) pts.push_back(V.row(v).transpose());
+    for (const auto& f : Q.tessellation().mesh.faces)
+      pts.push_back(0.5 * (V.row(f[0]) + V.row(f[1])).transpose());
+    Eigen::MatrixX3d X(static_cast<Eigen::Index>(pts.size()), 3);
+    for (std::size_t i = 0; i < pts.size(); ++i) X.row(static_cast<Eigen::Index>(i)) = pts[i].transpose();
+    std::vector<SurfacePoint> seeds(pts.size());
+    for (std::size_t i = 0; i < pts.size(); ++i) seeds[i] = sites[(i * 7) % sites.size()];
+    auto run = [&](bool avx2) {
+      EXPECT_EQ(detail::useAvx2Evaluation(avx2), avx2);
+      std::vector<ClosestPoint> out = Q.closestPoints(X);
+      const std::vector<ClosestPoint> ex = E.closestPoints(X), ce = Q.closestPointsSeeded(X, seeds);
+      out.insert(out.end(), ex.begin(), ex.end());
+      out.insert(out.end(), ce.begin(), ce.end());
+      return out;
+    };
+    const std::vector<ClosestPoint> base = run(false), wide = run(true);
+    detail::useAvx2Evaluation(true);
+    ASSERT_EQ(base.size(), wide.size());
+    long differing = 0, candidates = 0;
+    for (std::size_t i = 0; i < base.size(); ++i) {
+      const ClosestPoint &a = base[i], &b = wide[i];
+      candidates += a.candidates;
+      const bool same = a.foot.quad == b.foot.quad && std::memcmp(&a.foot.s, &b.foot.s, sizeof(double)) == 0 &&
+                        std::memcmp(&a.foot.t, &b.foot.t, sizeof(double)) == 0 &&
+                        std::memcmp(a.position.data(), b.position.data(), 3 * sizeof(double)) == 0 &&
+                        std::memcmp(a.normal.data(), b.normal.data(), 3 * sizeof(double)) == 0 &&
+                        std::memcmp(&a.signedDistance, &b.signedDistance, sizeof(double)) == 0 &&
+                        a.iterations == b.iterations && a.candidates == b.candidates;
+      differing += !same;
+    }
+    EXPECT_GT(candidates, static_cast<long>(base.size()));  // more than one region per query on average
+    EXPECT_EQ(differing, 0) << "of " << base.size() << " queries";
+  }
 }
