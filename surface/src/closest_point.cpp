@@ -226,10 +226,12 @@ inline bool visitTriangle(PointQueryState* q, unsigned f, RTCPointQueryFunctionA
   return visitTriangleAt(q, f, d2, bary, args);
 }
 
-// A cluster's triangles in lanes: per corner coordinate (ax, ay, az, bx, ..., cz) kClusterLanes values,
-// lane k the cluster's k-th triangle (unused lanes repeat its last one).
+// A cluster's triangles in lanes: kClusterLanes values per corner coordinate (ax, ay, az, bx, ..., cz),
+// then per bounding-sphere coordinate (centre x, y, z, radius), then padST; lane k the cluster's k-th
+// triangle (unused lanes repeat its last one).
 constexpr int kClusterLanes = 8;
-constexpr int kClusterSoA = 9 * kClusterLanes;
+constexpr int kClusterArrays = 14;
+constexpr int kClusterSoA = kClusterArrays * kClusterLanes;
 
 #if CARPUS_AVX2_DISPATCH
 using V4d = double __attribute__((vector_size(32)));
@@ -244,10 +246,12 @@ using V4l = long long __attribute__((vector_size(32)));
   return v;
 }
 
-// soa: the first of the four lanes' ax (the other coordinates kClusterLanes apart). Writes the squared
-// distances to d2[0..4) and the barycentrics to u, v, w [0..4).
-[[gnu::target("avx2")]] inline void pointTriangle2x4(const double* soa, const double p[3], double* d2, double* bu,
-                                                     double* bv, double* bw) {
+// soa: the first of the four lanes' ax (the other arrays kClusterLanes apart). Writes the squared
+// distances to d2[0..4), the barycentrics to u, v, w [0..4), and to keep[0..4) whether the triangle
+// passes visitTriangle's two rejection tests with the bounds `reach` and `upper`: its bounding sphere
+// (beyondSphere) and its candidate test (d2 > (upper + padST)^2 (1 + 1e-12)), with their operations.
+[[gnu::target("avx2")]] inline void pointTriangle2x4(const double* soa, const double p[3], double reach, double upper,
+                                                     double* d2, double* bu, double* bv, double* bw, long long* keep) {
   const V4d a0 = loadLanes(soa), a1 = loadLanes(soa + kClusterLanes), a2 = loadLanes(soa + 2 * kClusterLanes),
             b0 = loadLanes(soa + 3 * kClusterLanes), b1 = loadLanes(soa + 4 * kClusterLanes),
             b2 = loadLanes(soa + 5 * kClusterLanes), c0 = loadLanes(soa + 6 * kClusterLanes),
@@ -290,21 +294,34 @@ using V4l = long long __attribute__((vector_size(32)));
 #undef CARPUS_TAKE
   const V4d y0 = u * a0 + v * b0 + w * c0 - p0, y1 = u * a1 + v * b1 + w * c1 - p1, y2 = u * a2 + v * b2 + w * c2 - p2;
   const V4d r = y0 * y0 + y1 * y1 + y2 * y2;
+  const V4d e0 = p0 - loadLanes(soa + 9 * kClusterLanes), e1 = p1 - loadLanes(soa + 10 * kClusterLanes),
+            e2 = p2 - loadLanes(soa + 11 * kClusterLanes);
+  const V4d reachV = {reach, reach, reach, reach}, upperV = {upper, upper, upper, upper};
+  const V4d lim = reachV + loadLanes(soa + 12 * kClusterLanes);
+  const V4d T = upperV + loadLanes(soa + 13 * kClusterLanes);
+  const V4d margin = {1 + 1e-12, 1 + 1e-12, 1 + 1e-12, 1 + 1e-12};
+  const V4l k = ~((e0 * e0 + e1 * e1 + e2 * e2 > lim * lim) | (r > T * T * margin));
   __builtin_memcpy(d2, &r, sizeof r);
   __builtin_memcpy(bu, &u, sizeof u);
   __builtin_memcpy(bv, &v, sizeof v);
   __builtin_memcpy(bw, &w, sizeof w);
+  __builtin_memcpy(keep, &k, sizeof k);
 }
 
 // The cluster's triangle distances (AVX2, in lanes), then each triangle in order as visitTriangle
-// takes it: the same tests against the state as it changes, the same candidates.
+// takes it: the same tests against the state as it changes, the same candidates. A triangle that the
+// rejection tests drop with the state at the cluster's start is dropped with any later one (reach and
+// upper only shrink), so it is skipped at once.
 [[gnu::target("avx2")]] bool visitClusterAvx2(PointQueryState* q, unsigned c, RTCPointQueryFunctionArguments* args) {
   const unsigned first = q->clusterStart[c], count = q->clusterStart[c + 1] - first;
   const double* soa = q->clusterSoA + static_cast<std::size_t>(kClusterSoA) * c;
   double d2[kClusterLanes], bary[3][kClusterLanes];
-  for (unsigned l = 0; l < count; l += 4) pointTriangle2x4(soa + l, q->x.data(), d2 + l, bary[0] + l, bary[1] + l, bary[2] + l);
+  long long keep[kClusterLanes];
+  for (unsigned l = 0; l < count; l += 4)
+    pointTriangle2x4(soa + l, q->x.data(), q->reach, q->upper, d2 + l, bary[0] + l, bary[1] + l, bary[2] + l, keep + l);
   bool shrank = false;
   for (unsigned k = 0; k < count; ++k) {
+    if (!keep[k]) continue;
     const unsigned f = q->clusterTriangles[first + k];
     if (q->spheres && beyondSphere(q->spheres, f, q->x, q->reach)) continue;
     const double b[3] = {bary[0][k], bary[1][k], bary[2][k]};
@@ -1089,6 +1106,9 @@ SurfaceQuery::SurfaceQuery(const ManifoldSurface& surface, const SurfaceQueryOpt
       for (int l = 0; l < kClusterLanes; ++l) {
         const unsigned f = I.clusterTriangles[first + std::min<unsigned>(static_cast<unsigned>(l), count - 1)];
         for (int coord = 0; coord < 9; ++coord) soa[coord * kClusterLanes + l] = I.triVerts[9 * static_cast<std::size_t>(f) + coord];
+        for (int coord = 0; coord < 4; ++coord)
+          soa[(9 + coord) * kClusterLanes + l] = I.spheres[4 * static_cast<std::size_t>(f) + coord];
+        soa[13 * kClusterLanes + l] = static_cast<double>(I.padST[f]);
       }
     }
   }
