@@ -413,6 +413,12 @@ constexpr double kMergeParam = 2e-4;
 // quadratic basin (the next step would land within ~1e-5); a second minimum that close would need a
 // bump of the cubic patches on a scale far below their knot spacing.
 constexpr double kMergeParamFirstStep = 2e-3;
+// A Newton step of a positive definite model shorter than this (chart units) is taken without the
+// descent check (one position evaluation per try): on control 1's capitate, whose quads are ~1.4 mm,
+// many first steps from a triangle's seed or a 0.05 mm warm move are 0.05-0.1 units long, and with the
+// old 0.05 they paid for a position that the next evaluation gives anyway (twenty-ninth session,
+// docs/benchmarks.md: 7-8% on cold and warm queries, the same iterations and accuracy).
+constexpr double kSmallStep = 0.1;
 
 struct SurfaceQuery::Impl {
   ManifoldSurface surface;
@@ -600,7 +606,7 @@ struct SurfaceQuery::Impl {
         if (pn.quad == into->p.quad && std::abs(pn.s - into->p.s) < merge && std::abs(pn.t - into->p.t) < merge)
           return *into;
       }
-      if (positive && !alongBoundary && len2 < 0.05 * 0.05) {
+      if (positive && !alongBoundary && len2 < kSmallStep * kSmallStep) {
         // A small step of a positive definite model: Newton on the local quadratic model
         // S~(d) = S + S_u d_u + S_v d_v + (S_uu d_u^2 + 2 S_uv d_u d_v + S_vv d_v^2) / 2 of the surface
         // (the derivatives at hand, no evaluation), so that the step errs by O(|d|^3) instead of the
@@ -681,7 +687,7 @@ struct SurfaceQuery::Impl {
       bool accepted = false;
       SurfacePoint pn;
       Eigen::Vector3d Sn;
-      if (len2 < 0.05 * 0.05 && positive) {
+      if (len2 < kSmallStep * kSmallStep && positive) {
         p = moveTo(step);
         havePosition = false;
         trust = std::min(0.5, std::max(trust, 2 * len));
