@@ -109,8 +109,8 @@ struct PointQueryState {
   const unsigned* clusterStart = nullptr;
   const unsigned* clusterTriangles = nullptr;
   const ClusterSlab* slabs = nullptr;  // with candidates: per cluster
-  // The clusters' corners in lanes (kClusterSoA doubles per cluster, clusterLanes): set when the AVX2
-  // build is in use, which then computes each cluster's triangle distances four at a time.
+  // The clusters' triangles in lanes (kClusterSoA doubles per cluster: corners, bounding spheres,
+  // padST): set when the AVX2 build is in use, which then tests a cluster's triangles four at a time.
   const double* clusterSoA = nullptr;
 };
 
@@ -237,15 +237,15 @@ constexpr int kClusterSoA = kClusterArrays * kClusterLanes;
 using V4d = double __attribute__((vector_size(32)));
 using V4l = long long __attribute__((vector_size(32)));
 
-// pointTriangle2 for four triangles at once (AVX2 without FMA): each lane makes the scalar function's
-// operations in its order and takes the Voronoi region the scalar one would (the first whose test
-// holds, in the same order), so every lane's squared distance and barycentrics have its bits.
 [[gnu::target("avx2")]] inline V4d loadLanes(const double* a) {
   V4d v;
   __builtin_memcpy(&v, a, sizeof v);
   return v;
 }
 
+// pointTriangle2 for four triangles at once (AVX2 without FMA): each lane makes the scalar function's
+// operations in its order and takes the Voronoi region the scalar one would (the first whose test
+// holds, in the same order), so every lane's squared distance and barycentrics have its bits.
 // soa: the first of the four lanes' ax (the other arrays kClusterLanes apart). Writes the squared
 // distances to d2[0..4), the barycentrics to u, v, w [0..4), and to keep[0..4) whether the triangle
 // passes visitTriangle's two rejection tests with the bounds `reach` and `upper`: its bounding sphere
@@ -270,7 +270,8 @@ using V4l = long long __attribute__((vector_size(32)));
   const V4d vb = d5 * dd2 - d1 * d6;
   const V4d va = d3 * d6 - d5 * d4;
   // The interior, then the regions from the scalar function's last test to its first, each replacing
-  // the lanes where its test holds: the first test that holds decides, as there.
+  // the lanes where its test holds: the first test that holds decides, as there. (A macro: a lambda
+  // would not be compiled for the function's AVX2 target.)
   const V4d denom = one / (va + vb + vc);
   V4d v = vb * denom, w = vc * denom;
   V4d u = one - v - w;
@@ -448,7 +449,7 @@ struct SurfaceQuery::Impl {
   detail::EmbreeScene clusters;
   std::vector<unsigned> clusterStart, clusterTriangles;
   std::vector<ClusterSlab> slabs;
-  std::vector<double> clusterSoA;  // the clusters' corners in lanes (kClusterSoA per cluster)
+  std::vector<double> clusterSoA;  // the clusters' triangles in lanes (kClusterSoA per cluster; AVX2 CPUs)
 
   Impl(const ManifoldSurface& S, const SurfaceQueryOptions& o) : surface(S), options(o) {}
 
@@ -800,7 +801,7 @@ struct SurfaceQuery::Impl {
     st.clusterStart = clusterStart.data();
     st.clusterTriangles = clusterTriangles.data();
     st.slabs = slabs.data();
-    if (detail::avx2EvaluationInUse()) st.clusterSoA = clusterSoA.data();
+    if (!clusterSoA.empty() && detail::avx2EvaluationInUse()) st.clusterSoA = clusterSoA.data();
     clusters.pointQuery(st.x.data(), inflateRadius(st.reach, floatPad), clusterQueryCallback, &st);
     if (cands.empty()) {  // radius too small (should not happen): unbounded retry
       st.best = st.upper = st.reach = std::numeric_limits<double>::infinity();
@@ -1102,10 +1103,10 @@ SurfaceQuery::SurfaceQuery(const ManifoldSurface& surface, const SurfaceQueryOpt
       S.radius = rad * (1 + 1e-12) + 1e-12 * I.scale;
       S.pad = pad;
     }
-    // The corners in lanes, for the AVX2 build's cluster tests (kClusterLanes triangles at most: 2 x 2
-    // cells).
-    I.clusterSoA.assign(nC * kClusterSoA, 0.0);
-    for (std::size_t cl = 0; cl < nC; ++cl) {
+    // The triangles in lanes, for the AVX2 build's cluster tests (kClusterLanes triangles at most: 2 x 2
+    // cells), on CPUs that can run it.
+    if (detail::avx2EvaluationSupported()) I.clusterSoA.assign(nC * kClusterSoA, 0.0);
+    for (std::size_t cl = 0; cl < nC && !I.clusterSoA.empty(); ++cl) {
       const unsigned first = I.clusterStart[cl], count = I.clusterStart[cl + 1] - first;
       CARPUS_ASSERT(count >= 1 && count <= static_cast<unsigned>(kClusterLanes), "cluster of ", count, " triangles");
       double* soa = &I.clusterSoA[cl * kClusterSoA];
