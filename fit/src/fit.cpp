@@ -987,6 +987,12 @@ Similarity align(const ManifoldSurface& S, const Eigen::MatrixX3d& D, const Clou
         t.byDist[i] = {(y - f).norm(), static_cast<int>(i)};
       }
     } else {
+      // The first smooth step after proxy steps starts each row from the proxy's nearest vertex (a point
+      // of S, its site), as the later ones start from the previous step's foot.
+      if (state.feet.empty() && state.vertex.size() == static_cast<std::size_t>(rows)) {
+        state.feet.resize(static_cast<std::size_t>(rows));
+        for (Eigen::Index i = 0; i < rows; ++i) state.feet[i].foot = PT.sites[state.vertex[i]];
+      }
       const std::vector<ClosestPoint> cp = state.feet.empty()
                                                ? Q.closestPoints(Y, o.threads, &state.feet)
                                                : Q.closestPointsFrom(Y, state.feet, o.threads, &state.feet);
