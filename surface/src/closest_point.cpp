@@ -230,7 +230,9 @@ inline bool visitTriangle(PointQueryState* q, unsigned f, RTCPointQueryFunctionA
 // then per bounding-sphere coordinate (centre x, y, z, radius), then padST; lane k the cluster's k-th
 // triangle (unused lanes repeat its last one).
 constexpr int kClusterLanes = 8;
-constexpr int kClusterArrays = 14;
+constexpr int kSphereArray = 9;  // the first of the bounding-sphere arrays (after the 9 corner coordinates)
+constexpr int kPadArray = kSphereArray + 4;
+constexpr int kClusterArrays = kPadArray + 1;
 constexpr int kClusterSoA = kClusterArrays * kClusterLanes;
 
 #if CARPUS_AVX2_DISPATCH
@@ -295,11 +297,12 @@ using V4l = long long __attribute__((vector_size(32)));
 #undef CARPUS_TAKE
   const V4d y0 = u * a0 + v * b0 + w * c0 - p0, y1 = u * a1 + v * b1 + w * c1 - p1, y2 = u * a2 + v * b2 + w * c2 - p2;
   const V4d r = y0 * y0 + y1 * y1 + y2 * y2;
-  const V4d e0 = p0 - loadLanes(soa + 9 * kClusterLanes), e1 = p1 - loadLanes(soa + 10 * kClusterLanes),
-            e2 = p2 - loadLanes(soa + 11 * kClusterLanes);
+  const V4d e0 = p0 - loadLanes(soa + kSphereArray * kClusterLanes),
+            e1 = p1 - loadLanes(soa + (kSphereArray + 1) * kClusterLanes),
+            e2 = p2 - loadLanes(soa + (kSphereArray + 2) * kClusterLanes);
   const V4d reachV = {reach, reach, reach, reach}, upperV = {upper, upper, upper, upper};
-  const V4d lim = reachV + loadLanes(soa + 12 * kClusterLanes);
-  const V4d T = upperV + loadLanes(soa + 13 * kClusterLanes);
+  const V4d lim = reachV + loadLanes(soa + (kSphereArray + 3) * kClusterLanes);
+  const V4d T = upperV + loadLanes(soa + kPadArray * kClusterLanes);
   const V4d margin = {1 + 1e-12, 1 + 1e-12, 1 + 1e-12, 1 + 1e-12};
   const V4l k = ~((e0 * e0 + e1 * e1 + e2 * e2 > lim * lim) | (r > T * T * margin));
   __builtin_memcpy(d2, &r, sizeof r);
@@ -1105,17 +1108,20 @@ SurfaceQuery::SurfaceQuery(const ManifoldSurface& surface, const SurfaceQueryOpt
     }
     // The triangles in lanes, for the AVX2 build's cluster tests (kClusterLanes triangles at most: 2 x 2
     // cells), on CPUs that can run it.
-    if (detail::avx2EvaluationSupported()) I.clusterSoA.assign(nC * kClusterSoA, 0.0);
-    for (std::size_t cl = 0; cl < nC && !I.clusterSoA.empty(); ++cl) {
-      const unsigned first = I.clusterStart[cl], count = I.clusterStart[cl + 1] - first;
-      CARPUS_ASSERT(count >= 1 && count <= static_cast<unsigned>(kClusterLanes), "cluster of ", count, " triangles");
-      double* soa = &I.clusterSoA[cl * kClusterSoA];
-      for (int l = 0; l < kClusterLanes; ++l) {
-        const unsigned f = I.clusterTriangles[first + std::min<unsigned>(static_cast<unsigned>(l), count - 1)];
-        for (int coord = 0; coord < 9; ++coord) soa[coord * kClusterLanes + l] = I.triVerts[9 * static_cast<std::size_t>(f) + coord];
-        for (int coord = 0; coord < 4; ++coord)
-          soa[(9 + coord) * kClusterLanes + l] = I.spheres[4 * static_cast<std::size_t>(f) + coord];
-        soa[13 * kClusterLanes + l] = static_cast<double>(I.padST[f]);
+    if (detail::avx2EvaluationSupported()) {
+      I.clusterSoA.assign(nC * kClusterSoA, 0.0);
+      for (std::size_t cl = 0; cl < nC; ++cl) {
+        const unsigned first = I.clusterStart[cl], count = I.clusterStart[cl + 1] - first;
+        CARPUS_ASSERT(count >= 1 && count <= static_cast<unsigned>(kClusterLanes), "cluster of ", count, " triangles");
+        double* soa = &I.clusterSoA[cl * kClusterSoA];
+        for (int l = 0; l < kClusterLanes; ++l) {
+          const unsigned f = I.clusterTriangles[first + std::min<unsigned>(static_cast<unsigned>(l), count - 1)];
+          for (int coord = 0; coord < kSphereArray; ++coord)
+            soa[coord * kClusterLanes + l] = I.triVerts[9 * static_cast<std::size_t>(f) + coord];
+          for (int coord = 0; coord < 4; ++coord)
+            soa[(kSphereArray + coord) * kClusterLanes + l] = I.spheres[4 * static_cast<std::size_t>(f) + coord];
+          soa[kPadArray * kClusterLanes + l] = static_cast<double>(I.padST[f]);
+        }
       }
     }
   }
